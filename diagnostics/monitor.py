@@ -53,6 +53,7 @@ from diagnostics.indicators import GEAR_INDICATORS, na4, residual_variance, toot
 from diagnostics.signature import crack_signature_projection
 from diagnostics.synchronous import decompose, resample_revolutions, synchronous_average
 from diagnostics.windows import Gap, Windower
+from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ, PAPER_TEETH, PAPER_WINDOW, Geometry, window_samples
 
 TOOTH_RESIDUAL = "tooth_residual"
 CRACK_SIGNATURE = "crack_signature"
@@ -65,11 +66,16 @@ class MonitorConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    window: int = Field(2800, ge=2, description="Window length in samples (2800 = 2 revolutions at 22 Hz, 30.8 kHz).")
+    window: int = Field(PAPER_WINDOW, ge=2, description="Window length in samples (the paper's 2800 = 2 revolutions at 22 Hz, 30.8 kHz).")
     revolutions: float | None = Field(
-        None, gt=0, description="Window length in shaft revolutions instead (with samples_per_revolution)."
+        None, gt=0, description="Window length in shaft revolutions instead, rounded to whole samples "
+        "(with samples_per_revolution)."
     )
-    samples_per_revolution: float = Field(1400.0, gt=0, description="Samples per revolution, for `revolutions`.")
+    samples_per_revolution: float | None = Field(
+        None, gt=0, description="Samples per revolution, for `revolutions` (default sample_rate / shaft_hz)."
+    )
+    sample_rate: float = Field(PAPER_SAMPLE_RATE, gt=0, description="Samples per second (Hz) of the stream.")
+    shaft_hz: float = Field(PAPER_SHAFT_HZ, gt=0, description="Nominal pinion speed (Hz).")
     features: list[str] = Field(default_factory=lambda: ["std"], min_length=1)
     charts: list[ChartSpec] = Field(
         default_factory=lambda: [ShewhartSpec(K=3.0), EwmaSpec(lam=0.2, L=3.0, limits="exact"), CusumSpec(k=0.5, h=5.0)],
@@ -77,8 +83,12 @@ class MonitorConfig(BaseModel):
     )
     learn_windows: int = Field(30, ge=2, description="Phase I: windows whose features design the baseline.")
     sigma_estimator: Literal["sd", "moving-range"] = "sd"
-    teeth: int = Field(14, ge=1, description="Pinion teeth: mesh order of the synchronous signals.")
-    points_per_revolution: int = Field(1400, ge=8, description="Angle-domain points per revolution.")
+    teeth: int = Field(PAPER_TEETH, ge=1, description="Pinion teeth: mesh order of the synchronous signals.")
+    points_per_revolution: int = Field(
+        None, ge=8, validate_default=False,
+        description="Angle-domain points per revolution (default: the multiple of teeth nearest the "
+        "samples per revolution, 1400 at the paper's rig).",
+    )
     tsa_revolutions: int | None = Field(
         None, ge=1, description="TSA over the last R revolutions (None: the window's own revolutions)."
     )
@@ -92,12 +102,21 @@ class MonitorConfig(BaseModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _window_from_revolutions(cls, data: Any) -> Any:
-        if isinstance(data, dict) and data.get("revolutions") is not None:
-            size = float(data["revolutions"]) * float(data.get("samples_per_revolution", 1400.0))
-            if abs(size - round(size)) > 1e-9 * size:
-                raise ValueError(f"revolutions * samples_per_revolution must be whole samples, got {size!r}")
-            data = dict(data, window=int(round(size)))
+    def _derived_sizes(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        fs = float(data.get("sample_rate", PAPER_SAMPLE_RATE))
+        shaft = float(data.get("shaft_hz", PAPER_SHAFT_HZ))
+        if fs > 0 and shaft > 0:
+            if data.get("revolutions") is not None:
+                spr = data.get("samples_per_revolution")
+                spr = fs / shaft if spr is None else float(spr)
+                # Whole samples: a rate that is no integer multiple of the speed rounds (schemas/geometry.py).
+                data = dict(data, window=window_samples(float(data["revolutions"]), spr, 1.0))
+            if data.get("points_per_revolution") is None:
+                teeth = int(data.get("teeth", PAPER_TEETH))
+                if teeth >= 1:
+                    data = dict(data, points_per_revolution=default_points_per_revolution(fs / shaft, teeth))
         return data
 
     @field_validator("features")
@@ -131,6 +150,11 @@ class MonitorConfig(BaseModel):
         return self
 
     @property
+    def geometry(self) -> Geometry:
+        """The stream geometry this monitor is configured for (a baseline records it)."""
+        return Geometry(sample_rate=self.sample_rate, teeth=self.teeth, shaft_hz=self.shaft_hz, window=self.window)
+
+    @property
     def synchronous(self) -> bool:
         """Whether any feature needs the tach."""
         return any(n in GEAR_INDICATORS or n in TOOTH_FEATURES for n in self.features)
@@ -151,6 +175,15 @@ class MonitorConfig(BaseModel):
             seen[spec.chart] = seen.get(spec.chart, 0) + 1
             labels.append(spec.chart if seen[spec.chart] == 1 else f"{spec.chart}_{seen[spec.chart]}")
         return labels
+
+
+def default_points_per_revolution(samples_per_revolution: float, teeth: int) -> int:
+    """Angle-domain points per revolution: the multiple of ``teeth`` nearest the samples per
+    revolution (no coarser than the time sampling), at least 8 and twice the teeth."""
+    points = teeth * max(1, round(samples_per_revolution / teeth))
+    while points < max(8, 2 * teeth):
+        points += teeth
+    return points
 
 
 def tooth_feature_names(family: str, teeth: int) -> list[str]:

@@ -13,6 +13,8 @@ Tach pulses (absolute sample indices of the start of each pinion revolution) may
 the samples; each window carries the pulses that fall inside it, for the synchronous features.
 
 >>> import numpy as np
+
+from schemas.geometry import PAPER_WINDOW, window_samples
 >>> w = Windower(size=4)
 >>> [type(e).__name__ for e in w.push(0, np.arange(6.0))]
 ['Window']
@@ -26,6 +28,8 @@ from bisect import bisect_left
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from schemas.geometry import PAPER_WINDOW, window_samples
 
 _NO_PULSES = np.zeros(0, dtype=np.int64)
 _NO_PULSES.flags.writeable = False  # shared by every window without pulses
@@ -80,7 +84,7 @@ class Windower:
     same windows.
     """
 
-    def __init__(self, size: int = 2800):
+    def __init__(self, size: int = PAPER_WINDOW):
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 2:
             raise ValueError(f"size must be an integer number of samples >= 2, got {size!r}")
         self.size = int(size)
@@ -91,18 +95,14 @@ class Windower:
         """A window of ``revolutions`` shaft revolutions of ``samples_per_rev`` samples each.
 
         At 22 Hz and 30 800 Hz a revolution is 1 400 samples, so ``from_revolutions(2, 1400)`` is the
-        paper's 2 800-sample window. The product must be a whole number of samples.
+        paper's 2 800-sample window. A product that is not a whole number of samples (a sample rate
+        that is no integer multiple of the shaft speed) is rounded to the nearest sample.
         """
         if not revolutions > 0:
             raise ValueError(f"revolutions must be > 0, got {revolutions!r}")
         if not samples_per_rev > 0:
             raise ValueError(f"samples_per_rev must be > 0, got {samples_per_rev!r}")
-        size = revolutions * samples_per_rev
-        if abs(size - round(size)) > 1e-9 * size:
-            raise ValueError(
-                f"revolutions * samples_per_rev must be a whole number of samples, got {size!r}"
-            )
-        return cls(int(round(size)))
+        return cls(window_samples(revolutions, samples_per_rev, 1.0))
 
     def _reset(self) -> None:
         self._buffer = np.empty(self.size, dtype=np.float64)

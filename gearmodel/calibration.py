@@ -16,10 +16,11 @@ import numpy as np
 from gearmodel.matrices import dof_index
 from gearmodel.parameters import GearParameters
 from gearmodel.periodic import PeriodicResponse
+from schemas.geometry import PAPER_WINDOW
 
 PAPER_HEALTHY_CL = 0.07839  # mean healthy STD feature (Section 4.3)
 PAPER_NOISE_VAR = 0.001  # the noise variance the paper chose (Section 4.1)
-WINDOW = 2800  # samples per window (two pinion revolutions)
+WINDOW = PAPER_WINDOW  # samples per window (two pinion revolutions)
 TARGET_CLEAN_STD = math.sqrt(PAPER_HEALTHY_CL**2 - PAPER_NOISE_VAR)
 
 

@@ -19,6 +19,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ, PAPER_TEETH
+
 GIVEN = "given"
 DERIVED = "derived"
 ASSUMED = "assumed"
@@ -49,7 +51,7 @@ class GearParameters(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     # --- geometry (Table 2) ---
-    z1: int = _p(14, "-", GIVEN, "number of pinion teeth", gt=0)
+    z1: int = _p(PAPER_TEETH, "-", GIVEN, "number of pinion teeth", gt=0)
     z2: int = _p(45, "-", GIVEN, "number of wheel teeth", gt=0)
     module: float = _p(0.0095, "m", GIVEN, "module (outer, transverse)", gt=0)
     face_width: float = _p(0.064, "m", GIVEN, "tooth face width b", gt=0)
@@ -159,8 +161,8 @@ class GearParameters(BaseModel):
     )
 
     # --- operation ---
-    shaft_hz: float = _p(22.0, "Hz", GIVEN, "pinion (input) shaft speed at the stationary condition", gt=0)
-    fs: float = _p(30800.0, "Hz", GIVEN, "sampling rate: 100 samples per mesh period, 1400 per pinion revolution", gt=0)
+    shaft_hz: float = _p(PAPER_SHAFT_HZ, "Hz", GIVEN, "pinion (input) shaft speed at the stationary condition", gt=0)
+    fs: float = _p(PAPER_SAMPLE_RATE, "Hz", GIVEN, "sampling rate: 100 samples per mesh period, 1400 per pinion revolution", gt=0)
     motor_torque: float = _p(
         42.046,
         "N m",

@@ -16,6 +16,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from diagnostics.charts import ChartSpec
+from schemas.geometry import PAPER_POINTS_PER_REVOLUTION, PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ, PAPER_TEETH, PAPER_WINDOW
 
 FORMAT = "gearmon-detector/1"
 
@@ -32,9 +33,16 @@ class DetectorPreset(BaseModel):
     charts: list[ChartSpec] = Field(min_length=1, description="chart specs, applied to every feature (per tooth)")
     learn_windows: int = Field(ge=2, description="phase I windows that design the baseline")
     arl0: float = Field(gt=1.0, description="in-control ARL of the whole detector (every chart together), windows")
-    window: int = Field(2800, ge=2, description="samples per window")
-    teeth: int = Field(14, ge=1, description="pinion teeth (per-tooth features chart one bank of this many)")
-    points_per_revolution: int = Field(1400, ge=8, description="angle-domain points per revolution")
+    window: int = Field(PAPER_WINDOW, ge=2, description="samples per window (at sample_rate and shaft_hz)")
+    teeth: int = Field(PAPER_TEETH, ge=1, description="pinion teeth (per-tooth features chart one bank of this many)")
+    shaft_hz: float | None = Field(
+        None, gt=0, description=f"nominal pinion speed (Hz) of the design (None: the paper's {PAPER_SHAFT_HZ:g})"
+    )
+    sample_rate: float | None = Field(
+        None, gt=0, description=f"sample rate (Hz) of the design (None: the paper's {PAPER_SAMPLE_RATE:g}); "
+        "at another rate the window keeps its length in revolutions"
+    )
+    points_per_revolution: int = Field(PAPER_POINTS_PER_REVOLUTION, ge=8, description="angle-domain points per revolution")
     signature: list[float] | None = Field(
         None, description="crack_signature: the TSA change per unit crack fraction (points_per_revolution values)"
     )
@@ -60,6 +68,7 @@ class DetectorPreset(BaseModel):
             "learn_windows": self.learn_windows,
             "window": self.window,
             "teeth": self.teeth,
+            **{k: getattr(self, k) for k in ("shaft_hz", "sample_rate") if getattr(self, k) is not None},
             "points_per_revolution": self.points_per_revolution,
         }
         if self.signature is not None:

@@ -28,6 +28,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from schemas import keys
+from schemas.geometry import add_geometry_arguments, geometry_settings
 from services.record import MONITOR_METADATA_PREFIX
 from services.recording import RecordingError, RecordingReader, kind_of
 
@@ -74,12 +75,15 @@ def analyze(
     from_recording: bool = False,
     gearbox_pattern: str = "*",
     on_alarm=None,
+    config_for_rate=None,
 ) -> Analysis:
     """Analyse every gearbox of the recording whose id matches ``gearbox_pattern``.
 
     ``monitor_config``: a diagnostics.monitor.MonitorConfig (default: the monitor node's default);
     ``baseline``: a diagnostics.baseline.Baseline to monitor with from the start; ``from_recording``:
-    take both from the recording's metadata; ``on_alarm(alarm)`` is called as each alarm is found.
+    take both from the recording's metadata; ``on_alarm(alarm)`` is called as each alarm is found;
+    ``config_for_rate(sample_rate)``: the MonitorConfig for a stream of that rate (the geometry
+    settings resolved at the recording's own rate); None: ``monitor_config``'s rate only.
     """
     import zenoh
 
@@ -88,6 +92,9 @@ def analyze(
 
     wanted = zenoh.KeyExpr(keys.accel(keys.gearbox_pattern(gearbox_pattern)))
     config = monitor_config if monitor_config is not None else MonitorConfig()
+    if config_for_rate is None:  # the given configuration at the recording's own rate, windows unchanged
+        def config_for_rate(rate: float) -> MonitorConfig:
+            return MonitorConfig.model_validate({**config.model_dump(), "sample_rate": rate})
     if from_recording:
         # The metadata of a finished recording is read in a first, cheap pass over its records.
         first = RecordingReader(path)
@@ -110,7 +117,9 @@ def analyze(
                 monitor = ConditionMonitor(recorded.config, baseline=recorded.baseline)
             else:
                 monitor = ConditionMonitor(config, baseline=baseline)
-            stream = streams[gearbox] = GearboxStream(gearbox, monitor, node="analyze")
+            stream = streams[gearbox] = GearboxStream(
+                gearbox, monitor, node="analyze", config_for_rate=None if state is not None else config_for_rate
+            )
             results[gearbox] = GearboxAnalysis(gearbox)
             pending[gearbox] = 0
         return stream
@@ -201,7 +210,7 @@ def summary_lines(analysis: Analysis) -> list[str]:
 
 
 def configure(parser) -> None:
-    from services.config import MonitorNodeConfig, default_help, features_help
+    from services.config import STREAM_RATE_HELP, MonitorNodeConfig, default_help, features_help
 
     parser.add_argument("file", type=Path, metavar="FILE.mcap", help="the recording to analyse")
     source = parser.add_mutually_exclusive_group()
@@ -214,9 +223,10 @@ def configure(parser) -> None:
     parser.add_argument("--features", nargs="+", default=None, metavar="NAME", help=features_help())
     parser.add_argument("--charts", nargs="+", default=None, metavar="KIND",
                         help=default_help(MonitorNodeConfig, "charts", "chart kinds"))
-    parser.add_argument("--window", type=int, default=None, metavar="SAMPLES", help="samples per window (default 2800)")
     parser.add_argument("--detector", type=Path, default=None, metavar="FILE.json",
-                        help="a detector preset (as gearmon monitor --detector); --features/--charts/--learn/--window override it")
+                        help="a detector preset (as gearmon monitor --detector); --features/--charts/--learn and the "
+                        "geometry flags override it")
+    add_geometry_arguments(parser, sample_rate=True, sample_rate_help=STREAM_RATE_HELP)
     parser.add_argument("--gearbox", default="*", metavar="PATTERN", help="gearboxes to analyse (default: all)")
     parser.add_argument("--json", action="store_true", help="print alarms as JSON lines (alarm schema); summary on stderr")
 
@@ -225,11 +235,14 @@ def run(args) -> int:
     from services.cli import UsageError
     from services.config import MonitorNodeConfig
 
-    if args.from_recording and any(v is not None for v in (args.learn, args.features, args.charts, args.window, args.detector)):
-        raise UsageError("--from-recording takes the monitor settings from the recording: drop --learn/--features/--charts/--window/--detector")
+    geometry = geometry_settings(args)
+    if args.from_recording and (geometry or any(v is not None for v in (args.learn, args.features, args.charts, args.detector))):
+        raise UsageError("--from-recording takes the monitor settings from the recording: drop "
+                         "--learn/--features/--charts/--detector and the geometry flags")
     try:
         node = MonitorNodeConfig(
-            **{k: getattr(args, k) for k in ("learn", "features", "charts", "window", "detector") if getattr(args, k) is not None}
+            **{k: getattr(args, k) for k in ("learn", "features", "charts", "detector") if getattr(args, k) is not None},
+            **geometry,
         )
         monitor_config = node.monitor_config()
         keys.gearbox_pattern(args.gearbox)
@@ -250,7 +263,8 @@ def run(args) -> int:
     out = sys.stdout
     on_alarm = (lambda a: out.write(a.model_dump_json() + "\n")) if args.json else (lambda a: out.write(alarm_line(a) + "\n"))
     try:
-        analysis = analyze(args.file, monitor_config, baseline, args.from_recording, args.gearbox, on_alarm)
+        analysis = analyze(args.file, monitor_config, baseline, args.from_recording, args.gearbox, on_alarm,
+                           config_for_rate=lambda rate: node.monitor_config(sample_rate=rate))
     except RecordingError as exc:
         sys.stderr.write(f"gearmon analyze: error: {exc}\n")
         return 1

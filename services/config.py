@@ -21,8 +21,12 @@ from typing import TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from schemas import keys
+from schemas.geometry import Geometry, GeometrySettings, window_samples
 from services.cli import UsageError
 from services.session import DEFAULT_CONNECT, zenoh_config
+
+
+STREAM_RATE_HELP = "the stream's sample rate in Hz, refusing any other (default: the rate its chunks carry)"
 
 
 class NodeConfig(BaseModel):
@@ -89,13 +93,31 @@ class SimConfig(NodeConfig):
         return math.inf if isinstance(v, str) and v.strip().lower() == "max" else v
 
 
-class MonitorNodeConfig(NodeConfig):
+def resolve_geometry(settings: GeometrySettings, data: dict, sample_rate: float | None = None,
+                     base: Geometry | None = None) -> dict:
+    """``data`` (MonitorConfig fields: a detector preset's, a [monitor.diagnostics] table's) with its
+    geometry resolved: ``settings`` (the flags and TOML keys), then ``sample_rate`` (the stream's or
+    file's own), then the geometry fields of ``data``, then ``base`` (a baseline's), then the paper's rig."""
+    data = dict(data)
+    spr = data.pop("samples_per_revolution", None)
+    revolutions = data.pop("revolutions", None)
+    if revolutions is not None and spr is not None:
+        data["window"] = window_samples(float(revolutions), float(spr), 1.0)
+        revolutions = None
+    inner = GeometrySettings(
+        sample_rate=data.get("sample_rate"), teeth=data.get("teeth"), shaft_hz=data.get("shaft_hz"),
+        window=data.get("window"), window_revs=revolutions,
+    ).geometry(base=base)
+    geometry = settings.geometry(base=inner, sample_rate=sample_rate)
+    return {**data, **geometry.model_dump()}
+
+
+class MonitorNodeConfig(NodeConfig, GeometrySettings):
     gearbox: str = Field("*", description="gearbox id or pattern (gb-*, *)")
     learn: int | None = Field(None, ge=2, description="phase I windows when no baseline is given (default 30)")
     baseline: Path | None = Field(None, description="baseline JSON file; skips phase I")
     features: list[str] | None = Field(None, description="features per window (default std)")
     charts: list[str] | None = Field(None, description="chart kinds (default shewhart ewma cusum)")
-    window: int | None = Field(None, ge=2, description="samples per window (default 2800)")
     detector: Path | None = Field(
         None, description="a detector preset (schemas/json/detector.schema.json); the fields above override it"
     )
@@ -131,8 +153,9 @@ class MonitorNodeConfig(NodeConfig):
         self.monitor_config()  # the diagnostics settings must make a valid monitor
         return self
 
-    def monitor_config(self):
-        """The diagnostics.monitor.MonitorConfig of every gearbox this node watches."""
+    def monitor_config(self, sample_rate: float | None = None, base: Geometry | None = None):
+        """The diagnostics.monitor.MonitorConfig of every gearbox this node watches; ``sample_rate``:
+        the stream's own (when the settings do not fix it), ``base``: a baseline's geometry."""
         from diagnostics.monitor import MonitorConfig
 
         data = dict(self.diagnostics)
@@ -140,8 +163,7 @@ class MonitorNodeConfig(NodeConfig):
             from schemas.detector import load_detector
 
             data.update(load_detector(self.detector).monitor_fields())
-        if self.window is not None:
-            data["window"] = self.window
+        data = resolve_geometry(self, data, sample_rate, base)
         if self.features is not None:
             data["features"] = self.features
         if self.charts is not None:

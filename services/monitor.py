@@ -41,7 +41,8 @@ from pydantic import ValidationError
 
 from schemas import accel_chunk, keys
 from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
-from services.config import MonitorNodeConfig, add_config_argument, default_help, features_help, load
+from schemas.geometry import add_geometry_arguments
+from services.config import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
 from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
 # Largest chunk accepted, in samples (about 32 s at 30.8 kHz): bounds what one message can allocate.
@@ -79,12 +80,11 @@ def configure(parser) -> None:
                         help=features_help())
     parser.add_argument("--charts", nargs="+", default=None, metavar="NAME",
                         help=default_help(MonitorNodeConfig, "charts", "control charts (shewhart, ewma, cusum)"))
-    parser.add_argument("--window", type=int, default=None, metavar="SAMPLES",
-                        help=default_help(MonitorNodeConfig, "window", "samples per window"))
     parser.add_argument("--detector", type=Path, default=None, metavar="FILE.json",
                         help="a detector preset (gearmon study / gearmon signature write them; "
                         "schemas/json/detector.schema.json): its features, charts, learn windows and signature; "
-                        "--features/--charts/--learn/--window override it")
+                        "--features/--charts/--learn and the geometry flags override it")
+    add_geometry_arguments(parser, sample_rate=True, sample_rate_help=STREAM_RATE_HELP)
     parser.add_argument("--state-dir", type=Path, default=None, metavar="DIR",
                         help=default_help(MonitorNodeConfig, "state_dir", "where baselines and chart states are saved"))
     parser.add_argument("--stale-after", type=float, default=None, metavar="S",
@@ -108,9 +108,12 @@ class GearboxStream:
     as (topic, chart, model) tuples, so the node loop stays a thin shell around it.
     """
 
-    def __init__(self, gearbox: str, monitor, node: str):
+    def __init__(self, gearbox: str, monitor, node: str, config_for_rate=None):
         self.gearbox = gearbox
         self.monitor = monitor
+        # sample rate -> the MonitorConfig for a stream of that rate (the geometry settings resolved
+        # at the stream's own rate); None: the monitor's configured rate is the only one accepted.
+        self.config_for_rate = config_for_rate
         self.node = node
         self.sample_rate: float | None = None
         self.counters = {
@@ -211,6 +214,8 @@ class GearboxStream:
         if n == 0:
             return
         if self.sample_rate is None or chunk.first_index == 0:
+            if not self._geometry_accepts(chunk.sample_rate):
+                return
             self.sample_rate = chunk.sample_rate
         elif chunk.sample_rate != self.sample_rate:
             self.reject("sample_rate", f"sample rate changed from {self.sample_rate:g} to {chunk.sample_rate:g} Hz")
@@ -247,6 +252,28 @@ class GearboxStream:
         self._next = chunk.first_index + n
         if self.sensor_fault and self._fault_until is None:
             self._fault_until = chunk.first_index
+
+    def _geometry_accepts(self, rate: float) -> bool:
+        """Whether the monitor's geometry takes a stream of ``rate`` Hz. A monitor that has seen no
+        samples yet is configured for the stream's own rate (unless the settings fix the rate); a
+        stream of another rate than the monitor's is refused (sensor fault), never windowed wrongly."""
+        from diagnostics.errors import DiagnosticsError
+        from diagnostics.monitor import ConditionMonitor
+
+        monitor = self.monitor
+        if rate != monitor.config.sample_rate and self.config_for_rate is not None and not monitor.counters["samples"]:
+            try:
+                config = self.config_for_rate(rate)
+                if config != monitor.config:
+                    self.monitor = ConditionMonitor(config, baseline=monitor.baseline)
+            except (ValueError, DiagnosticsError) as exc:
+                self.reject("sample_rate", f"sample rate {rate:g} Hz: {str(exc).splitlines()[0]}")
+                return False
+        configured = self.monitor.config.sample_rate
+        if rate != configured:
+            self.reject("sample_rate", f"sample rate {rate:g} Hz, but the monitor is set for {configured:g} Hz")
+            return False
+        return True
 
     # -- processing -----------------------------------------------------------------------------
 
@@ -412,6 +439,10 @@ class MonitorNode:
         if config.state_dir is not None:
             config.state_dir.mkdir(parents=True, exist_ok=True)
 
+    def config_for_rate(self, sample_rate: float):
+        """The MonitorConfig of a new gearbox whose stream has this sample rate."""
+        return self.config.monitor_config(sample_rate=sample_rate)
+
     def _say(self, text: str) -> None:
         print(f"gearmon monitor {self.node}: {text}", file=sys.stderr, flush=True)
 
@@ -449,7 +480,7 @@ class MonitorNode:
         if monitor is None:
             monitor = ConditionMonitor(self.config.monitor_config(), baseline=self._baseline)
             self._say(f"{gearbox}: {'monitoring with the given baseline' if self._baseline else 'learning the baseline'}")
-        stream = GearboxStream(gearbox, monitor, self.node)
+        stream = GearboxStream(gearbox, monitor, self.node, config_for_rate=self.config_for_rate)
         if saved is not None:
             stream.source_stopped = saved.source_stopped
         if paths is not None and paths[0].exists() and monitor.counters:

@@ -43,6 +43,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 # that would fill the inbox with the first second of data.
 from diagnostics.spectrum import mesh_spectrum
 from schemas import accel_chunk, keys
+from schemas.geometry import GeometrySettings
 from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
 from services.config import NodeConfig
 from services.rerun_layout import (
@@ -69,7 +70,7 @@ RERUN_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
 LANES = ("events", "raw")
 
 
-class ViewConfig(NodeConfig):
+class ViewConfig(NodeConfig, GeometrySettings):
     """Settings of `gearmon view`."""
 
     gearbox: str = Field("*", description="gearbox id or pattern (gb-*, *)")
@@ -83,10 +84,10 @@ class ViewConfig(NodeConfig):
     web_port: int = Field(9090, ge=0, le=65535)
     grpc_port: int = Field(9876, ge=0, le=65535)
     envelope: int = Field(50, ge=1, description="samples per min/max point of the raw trace")
-    spectrum_window: int = Field(2800, ge=16, description="samples in the spectrum's FFT")
+    spectrum_window: int | None = Field(
+        None, ge=16, description="samples in the spectrum's FFT (default the geometry's window)"
+    )
     spectrum_period: float = Field(0.5, gt=0.0, description="sensor seconds between spectra")
-    teeth: int = Field(14, ge=1, description="pinion teeth Z: f_m = Z x shaft frequency (Eq 11)")
-    shaft_hz: float = Field(22.0, gt=0.0, description="pinion speed (Hz) until the tach gives it")
     harmonics: int = Field(4, ge=1, description="mesh harmonics marked in the spectrum")
     sidebands: int = Field(3, ge=0, description="sidebands marked on each side of each harmonic")
     trace_seconds: float = Field(1.0, gt=0.0, description="sensor seconds of raw trace on screen")
@@ -107,9 +108,16 @@ class ViewConfig(NodeConfig):
     @model_validator(mode="after")
     def _sidebands_between_harmonics(self) -> "ViewConfig":
         # Sidebands k f around m f_m reach the next harmonic's at k = teeth / 2.
-        if not self.sidebands < self.teeth / 2:
-            raise ValueError(f"sidebands must be below teeth / 2 = {self.teeth / 2:g}, got {self.sidebands}")
+        teeth = self.geometry().teeth
+        if not self.sidebands < teeth / 2:
+            raise ValueError(f"sidebands must be below teeth / 2 = {teeth / 2:g}, got {self.sidebands}")
         return self
+
+    def spectrum_samples(self, sample_rate: float | None) -> int:
+        """Samples per spectrum for a stream of ``sample_rate``: spectrum_window, else the geometry's window."""
+        if self.spectrum_window is not None:
+            return self.spectrum_window
+        return max(16, self.geometry(sample_rate=sample_rate).window)
 
 
 class Inbox:
@@ -293,7 +301,7 @@ class RerunView:
         end_t = t_of(chunk.first_index + chunk.samples.size)
         self._note_time(g, end_t)
         self._keep_recent(g, chunk.first_index, chunk.samples)
-        if g.recent is not None and g.recent.size == self.config.spectrum_window and end_t >= g.next_spectrum_t:
+        if g.recent is not None and g.recent.size == self.config.spectrum_samples(g.sample_rate) and end_t >= g.next_spectrum_t:
             g.next_spectrum_t = end_t + self.config.spectrum_period
             try:
                 self._log_spectrum(g, end_t)
@@ -314,7 +322,7 @@ class RerunView:
         rec.send_columns(g.paths.accel_min, indexes=index, columns=rr.Scalars.columns(scalars=low))
 
     def _keep_recent(self, g: _Gearbox, first_index: int, samples: np.ndarray) -> None:
-        n = self.config.spectrum_window
+        n = self.config.spectrum_samples(g.sample_rate)
         x = np.asarray(samples, dtype=np.float64)
         if g.recent is None or g.recent_next != first_index:
             g.recent = x[-n:].copy()  # a gap starts the spectrum's window afresh
@@ -324,9 +332,10 @@ class RerunView:
 
     def _log_spectrum(self, g: _Gearbox, t: float) -> None:
         cfg = self.config
-        shaft_hz = g.shaft_hz or cfg.shaft_hz
+        geometry = cfg.geometry(sample_rate=g.sample_rate)
+        shaft_hz = g.shaft_hz or geometry.shaft_hz
         spec = mesh_spectrum(
-            g.recent, g.sample_rate, shaft_hz, cfg.teeth, harmonics=cfg.harmonics, sidebands=cfg.sidebands
+            g.recent, g.sample_rate, shaft_hz, geometry.teeth, harmonics=cfg.harmonics, sidebands=cfg.sidebands
         )
         # Up to half a mesh order above the last harmonic shown: the rest is noise floor.
         shown = spec.frequencies <= (cfg.harmonics + 0.5) * spec.mesh_hz
@@ -848,7 +857,8 @@ def _matches(pattern: str, gearbox: str) -> bool:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from services.config import add_config_argument, default_help
+    from schemas.geometry import add_geometry_arguments
+    from services.config import STREAM_RATE_HELP, add_config_argument, default_help
     from services.session import add_session_arguments
 
     parser.add_argument(
@@ -875,6 +885,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=default_help(ViewConfig, "envelope", "samples per min/max point of the raw trace"))
     parser.add_argument("--spectrum-window", type=int, default=None, metavar="N",
                         help=default_help(ViewConfig, "spectrum_window", "samples in each spectrum"))
+    add_geometry_arguments(parser, sample_rate=True, sample_rate_help=STREAM_RATE_HELP)
     parser.add_argument("--spectrum-period", type=float, default=None, metavar="S",
                         help=default_help(ViewConfig, "spectrum_period", "sensor seconds between spectra"))
     parser.add_argument("--queue-raw", type=int, default=None, metavar="N",

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from schemas.geometry import PAPER_SHAFT_HZ, PAPER_TEETH, PAPER_WINDOW
+
 CASES: dict[str, float] = {"healthy": 0.0, "crack1": 0.01, "crack2": 0.05, "crack3": 0.10}
 """Case name -> fractional reduction of the mesh stiffness while the cracked tooth is in mesh."""
 
 NOISE_VARIANCES: tuple[float, ...] = (0.001, 0.002, 0.003)
 CHOSEN_NOISE_VARIANCE = 0.001
 
-WINDOW_SIZE = 2800  # samples: two pinion revolutions at 22 Hz and 30.8 kHz
+WINDOW_SIZE = PAPER_WINDOW  # samples: two pinion revolutions at 22 Hz and 30.8 kHz
 WINDOWS_PER_SIGNAL = 30  # 84 000 samples = 2.727 s
 
 SNR_DB: dict[str, dict[float, float]] = {
@@ -35,6 +37,6 @@ TABLE4: dict[str, dict[str, dict[str, int | None]]] = {
     },
 }
 
-PINION_TEETH = 14
-MESH_HZ = 308.0
-SHAFT_HZ = 22.0
+PINION_TEETH = PAPER_TEETH
+MESH_HZ = PAPER_TEETH * PAPER_SHAFT_HZ
+SHAFT_HZ = PAPER_SHAFT_HZ

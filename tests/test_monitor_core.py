@@ -344,7 +344,6 @@ def test_phase_one_tooth_residual_spread_matches_phase_two():
         ({"sidebands": 7}, "sidebands"),
         ({"learn_windows": 1}, "learn_windows"),
         ({"charts": [{"chart": "ewma", "lam": 1.5}]}, "lam"),
-        ({"revolutions": 1.5, "samples_per_revolution": 1399}, "whole samples"),
     ],
 )
 def test_bad_configuration_is_refused_naming_the_parameter(update, match):
@@ -354,4 +353,9 @@ def test_bad_configuration_is_refused_naming_the_parameter(update, match):
 
 def test_window_in_revolutions():
     assert MonitorConfig(revolutions=2, samples_per_revolution=1400).window == 2800
+    # Rounded to whole samples when the rate is no multiple of the speed; the angle-domain points
+    # default to the multiple of the teeth nearest a revolution's samples.
+    odd = MonitorConfig(revolutions=2, sample_rate=25_000.0, shaft_hz=23.7, teeth=23)
+    assert (odd.window, odd.points_per_revolution) == (2110, 1058)
+    assert odd.geometry.window_revolutions == pytest.approx(2.0, rel=2e-4)
     assert MonitorConfig(charts=[{"chart": "ewma"}, {"chart": "ewma", "lam": 0.05}]).chart_labels == ["ewma", "ewma_2"]

@@ -113,8 +113,9 @@ def test_state_round_trips_through_json_and_continues_to_the_bit():
 
 def test_from_revolutions_gives_the_papers_window():
     assert Windower.from_revolutions(2, 1400).size == 2800
-    with pytest.raises(ValueError, match="whole number"):
-        Windower.from_revolutions(1.5, 1399)
+    # Not a whole number of samples (a rate that is no multiple of the speed): the nearest sample.
+    assert Windower.from_revolutions(1.5, 1399).size == 2099  # 2098.5 rounds up
+    assert Windower.from_revolutions(2, 25_000 / 23.7).size == 2110  # 2109.70
 
 
 @pytest.mark.parametrize("size", [0, 1, 2.5, True, "2800"])

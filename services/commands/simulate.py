@@ -17,6 +17,7 @@ import argparse
 import math
 import os
 
+from schemas.geometry import PAPER_WINDOW
 from services.cli import UsageError
 
 
@@ -58,12 +59,12 @@ def summary(sim, duration: float) -> str:
 
     unit = f"{DOF_UNITS[dof_index(sim.channel)]}/s^2"
     x = sim.signal
-    n_win = len(x) // 2800
-    stds = [float(np.std(x[i * 2800 : (i + 1) * 2800], ddof=1)) for i in range(n_win)]
+    n_win = len(x) // PAPER_WINDOW
+    stds = [float(np.std(x[i * PAPER_WINDOW : (i + 1) * PAPER_WINDOW], ddof=1)) for i in range(n_win)]
     std_text = (
-        f"mean window STD {np.mean(stds):.5f} (sd {np.std(stds, ddof=1) if n_win > 1 else 0.0:.5f}) over {n_win} windows of 2800 samples"
+        f"mean window STD {np.mean(stds):.5f} (sd {np.std(stds, ddof=1) if n_win > 1 else 0.0:.5f}) over {n_win} windows of {PAPER_WINDOW} samples"
         if n_win
-        else "shorter than one 2800-sample window"
+        else f"shorter than one {PAPER_WINDOW}-sample window"
     )
     f_m = GearParameters().mesh_hz
     spec = np.abs(np.fft.rfft(x)) * 2 / len(x)

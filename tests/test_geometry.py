@@ -1,0 +1,160 @@
+"""Gear geometry as configuration: one settings model, the same flags and TOML keys on every command,
+the paper's rig only as the default, and rates that are no integer multiple of the shaft speed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from schemas import accel_chunk
+from schemas.geometry import (
+    PAPER_SAMPLE_RATE,
+    PAPER_SHAFT_HZ,
+    PAPER_TEETH,
+    PAPER_WINDOW,
+    Geometry,
+    GeometrySettings,
+    window_samples,
+)
+from services.cli import build_parser
+
+
+def test_the_default_is_the_papers_rig():
+    g = Geometry()
+    assert (g.sample_rate, g.teeth, g.shaft_hz, g.window) == (30_800.0, 14, 22.0, 2800)
+    assert (g.samples_per_revolution, g.window_revolutions, g.mesh_hz) == (1400.0, 2.0, 308.0)
+    assert GeometrySettings().geometry() == g
+
+
+def test_a_window_in_revolutions_is_rounded_to_whole_samples():
+    assert window_samples(2, PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ) == PAPER_WINDOW
+    assert window_samples(2, 25_000.0, 23.7) == 2110  # 2109.70 samples
+    assert window_samples(1, 10_000.0, 3.0) == 3333  # 3333.33
+    with pytest.raises(ValueError, match="at least 2"):
+        window_samples(0.01, 1000.0, 22.0)
+
+
+def test_settings_resolve_flags_then_the_streams_rate_then_the_base():
+    base = Geometry(sample_rate=25_000.0, teeth=20, shaft_hz=30.0, window=2500)  # 3 revolutions
+    assert GeometrySettings().geometry(base) == base
+    # Another rate (the stream's): the base window keeps its length in revolutions.
+    assert GeometrySettings().geometry(base, sample_rate=50_000.0).window == 5000
+    assert GeometrySettings(sample_rate=10_000.0).geometry(base, sample_rate=50_000.0).sample_rate == 10_000.0
+    assert GeometrySettings(teeth=17, window_revs=1.5).geometry(base).model_dump() == {
+        "sample_rate": 25_000.0, "teeth": 17, "shaft_hz": 30.0, "window": 1250}
+    assert GeometrySettings(window=999).geometry(base, sample_rate=50_000.0).window == 999
+    # The paper's rig at another speed: two revolutions of that speed.
+    assert GeometrySettings(shaft_hz=25.0).geometry().window == 2464
+    with pytest.raises(ValueError, match="not both"):
+        GeometrySettings(window=100, window_revs=2)
+
+
+def test_mismatch_names_each_field_that_differs():
+    assert Geometry().mismatch(Geometry()) is None
+    other = Geometry(teeth=20, window=1000)
+    assert Geometry().mismatch(other) == "teeth 20 (not 14), window 1000 (not 2800)"
+
+
+FLAGS = ["--teeth", "20", "--shaft-hz", "30", "--window-revs", "3", "--sample-rate", "25000"]
+
+
+@pytest.mark.parametrize("command", ["monitor", "analyze", "view"])
+def test_every_command_takes_the_same_geometry_flags(command):
+    parser, _ = build_parser(command)
+    positional = ["run.mcap"] if command == "analyze" else []
+    args = parser.parse_args(positional + FLAGS)
+    assert (args.teeth, args.shaft_hz, args.window_revs, args.sample_rate, args.window) == (20, 30.0, 3.0, 25_000.0, None)
+    helptext = parser.format_help()
+    for flag in ("--teeth N", "--shaft-hz F", "--window-revs R", "--window SAMPLES", "--sample-rate HZ"):
+        assert flag in helptext
+    with pytest.raises(SystemExit) as exit_:
+        parser.parse_args(positional + ["--window", "100", "--window-revs", "2"])
+    assert exit_.value.code == 2
+
+
+def test_monitor_flags_and_toml_keys_make_the_monitors_geometry(tmp_path):
+    from services.config import MonitorNodeConfig, load
+
+    parser, _ = build_parser("monitor")
+    config = load(MonitorNodeConfig, parser.parse_args(FLAGS), "monitor")
+    mc = config.monitor_config()
+    assert mc.geometry == Geometry(sample_rate=25_000.0, teeth=20, shaft_hz=30.0, window=2500)
+    assert mc.points_per_revolution == 840  # the multiple of 20 nearest 833.3 samples per revolution
+
+    toml = tmp_path / "gearmon.toml"
+    toml.write_text("[monitor]\nteeth = 20\nshaft_hz = 30.0\nwindow_revs = 2\n")
+    config = load(MonitorNodeConfig, parser.parse_args(["--config", str(toml), "--teeth", "21"]), "monitor")
+    # The flag wins over the file; without --sample-rate the window is resolved at the stream's rate.
+    assert config.monitor_config(sample_rate=30_000.0).geometry == Geometry(
+        sample_rate=30_000.0, teeth=21, shaft_hz=30.0, window=2000)
+
+
+def test_view_takes_the_geometry_for_its_spectrum(tmp_path):
+    from services.view import config_from_args
+
+    parser, _ = build_parser("view")
+    config = config_from_args(parser.parse_args(["--save", str(tmp_path / "v.rrd"), "--teeth", "20",
+                                                 "--shaft-hz", "30", "--window-revs", "3"]))
+    assert config.geometry(sample_rate=25_000.0).teeth == 20
+    assert config.spectrum_samples(25_000.0) == 2500
+    assert config.spectrum_samples(None) == 3080  # 3 revolutions at the paper's 30.8 kHz
+
+
+def test_a_detector_preset_carries_its_geometry_and_flags_override_it(tmp_path):
+    from schemas.detector import DetectorPreset
+    from services.config import MonitorNodeConfig
+
+    preset = DetectorPreset(name="g", features=["std"], charts=[{"chart": "ewma"}], learn_windows=10, arl0=370,
+                            teeth=20, shaft_hz=30.0, sample_rate=25_000.0, window=2500)
+    path = tmp_path / "g.json"
+    path.write_text(preset.dumps())
+    assert MonitorNodeConfig(detector=path).monitor_config().geometry == Geometry(
+        sample_rate=25_000.0, teeth=20, shaft_hz=30.0, window=2500)
+    # A stream at twice the rate keeps the preset's three revolutions; a flag wins over the preset.
+    assert MonitorNodeConfig(detector=path).monitor_config(sample_rate=50_000.0).window == 5000
+    assert MonitorNodeConfig(detector=path, teeth=19).monitor_config().teeth == 19
+    # An old preset (no speed, no rate) is the paper's rig.
+    old = DetectorPreset(name="o", features=["std"], charts=[{"chart": "ewma"}], learn_windows=10, arl0=370)
+    path.write_text(old.dumps())
+    assert MonitorNodeConfig(detector=path).monitor_config().geometry == Geometry()
+
+
+def _chunks(fs: float, n: int, chunk: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0.0, 0.07, n).astype(np.float32)
+    for start in range(0, n, chunk):
+        yield accel_chunk.encode(start, fs, start / fs, x[start : start + chunk])
+
+
+def test_a_stream_at_a_rate_that_is_no_multiple_of_the_speed_gets_whole_sample_windows():
+    """25 kHz at 23.7 Hz: 1 054.85 samples per revolution; the monitor resolves its window at the
+    stream's own rate (two revolutions, 2 110 samples) and windows it as any other stream."""
+    from services.config import MonitorNodeConfig
+    from services.monitor import GearboxStream
+    from diagnostics.monitor import ConditionMonitor
+
+    node = MonitorNodeConfig(shaft_hz=23.7, learn=5)
+    stream = GearboxStream("gb1", ConditionMonitor(node.monitor_config()), "test",
+                           config_for_rate=lambda rate: node.monitor_config(sample_rate=rate))
+    for payload in _chunks(25_000.0, 25_000, 250):
+        stream.accept_accel(payload)
+        if stream.due():
+            stream.flush()
+    stream.flush()
+    assert stream.monitor.config.geometry == Geometry(sample_rate=25_000.0, teeth=PAPER_TEETH, shaft_hz=23.7, window=2110)
+    assert stream.counters["windows"] == 25_000 // 2110
+    assert stream.counters["rejected"] == 0
+
+
+def test_a_stream_whose_rate_contradicts_the_set_rate_is_refused_as_a_sensor_fault():
+    from services.config import MonitorNodeConfig
+    from services.monitor import GearboxStream
+    from diagnostics.monitor import ConditionMonitor
+
+    node = MonitorNodeConfig(sample_rate=30_800.0)
+    stream = GearboxStream("gb1", ConditionMonitor(node.monitor_config()), "test",
+                           config_for_rate=lambda rate: node.monitor_config(sample_rate=rate))
+    for payload in _chunks(25_000.0, 1000, 250):
+        stream.accept_accel(payload)
+    assert stream.counters["rejected_sample_rate"] == 4 and stream.sensor_fault
+    assert "25000 Hz, but the monitor is set for 30800 Hz" in stream.faults[-1]
