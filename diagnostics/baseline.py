@@ -31,7 +31,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import stats
 
-from diagnostics.errors import InsufficientDataError, ParameterError
+from diagnostics.errors import GeometryError, InsufficientDataError, ParameterError
+from schemas.geometry import Geometry
 
 __all__ = [
     "D2_MOVING_RANGE",
@@ -117,9 +118,22 @@ def _of_primary(field: str) -> property:
 
 
 class Baseline(_Frozen):
-    """Frozen phase I result: one :class:`FeatureBaseline` per feature, the first is primary."""
+    """Frozen phase I result: one :class:`FeatureBaseline` per feature, the first is primary, and the
+    gear geometry (sample rate, teeth, nominal speed, window) it was learned with: a baseline holds
+    only for windows of that geometry."""
 
     features: dict[str, FeatureBaseline]
+    geometry: Geometry = Field(
+        default_factory=Geometry,
+        description="the geometry the baseline was learned with (a baseline saved without it is the paper's rig)",
+    )
+
+    def check_geometry(self, geometry: Geometry) -> None:
+        """Raise :class:`~diagnostics.errors.GeometryError` unless ``geometry`` is this baseline's."""
+        differ = geometry.mismatch(self.geometry)
+        if differ is not None:
+            raise GeometryError(f"the baseline was learned with {differ}: another gear geometry than the "
+                                f"monitor's ({geometry.describe()})")
 
     @model_validator(mode="after")
     def _non_empty_and_named(self):
@@ -131,14 +145,15 @@ class Baseline(_Frozen):
         return self
 
     @classmethod
-    def given(cls, mu0: float, sigma: float, feature: str = "std") -> "Baseline":
+    def given(cls, mu0: float, sigma: float, feature: str = "std", geometry: Geometry | None = None) -> "Baseline":
         """A baseline from known values (no phase I data), e.g. the paper's 0.07839, 0.002845."""
         if not (math.isfinite(mu0)):
             raise ParameterError(f"mu0 must be finite, got {mu0!r}")
         if not (math.isfinite(sigma) and sigma > 0):
             raise ParameterError(f"sigma must be a finite number > 0, got {sigma!r}")
         return cls(features={feature: FeatureBaseline(
-            feature=feature, n=0, mu0=float(mu0), sigma=float(sigma), estimator="given")})
+            feature=feature, n=0, mu0=float(mu0), sigma=float(sigma), estimator="given")},
+            geometry=geometry if geometry is not None else Geometry())
 
     @property
     def primary(self) -> FeatureBaseline:
@@ -236,18 +251,21 @@ def _design_one(values, feature: str, estimator: str) -> FeatureBaseline:
 
 
 def design_baseline(values: Sequence[float] | np.ndarray | Mapping[str, Sequence[float]],
-                    feature: str = "std", estimator: Estimator = "sd") -> Baseline:
+                    feature: str = "std", estimator: Estimator = "sd",
+                    geometry: Geometry | None = None) -> Baseline:
     """Design a :class:`Baseline` from phase I (healthy) values.
 
     ``values`` is one feature's values (named ``feature``), or a mapping feature name -> values
     for several features (the first is primary). ``estimator`` picks sigma: ``"sd"`` or
-    ``"moving-range"``. Raises :class:`~diagnostics.errors.InsufficientDataError` for fewer
+    ``"moving-range"``. ``geometry``: the windows' geometry (default: the paper's rig). Raises :class:`~diagnostics.errors.InsufficientDataError` for fewer
     than 2 values, non-finite values or zero spread.
     """
     if estimator not in ("sd", "moving-range"):
         raise ParameterError(f"estimator must be 'sd' or 'moving-range', got {estimator!r}")
+    geometry = geometry if geometry is not None else Geometry()
     if isinstance(values, Mapping):
         if not values:
             raise InsufficientDataError("design_baseline: no features given")
-        return Baseline(features={name: _design_one(v, name, estimator) for name, v in values.items()})
-    return Baseline(features={feature: _design_one(values, feature, estimator)})
+        return Baseline(features={name: _design_one(v, name, estimator) for name, v in values.items()},
+                        geometry=geometry)
+    return Baseline(features={feature: _design_one(values, feature, estimator)}, geometry=geometry)

@@ -16,6 +16,10 @@ class ParameterError(DiagnosticsError, ValueError):
     """A parameter outside its allowed range; the message names the parameter and the range."""
 
 
+class GeometryError(ParameterError):
+    """A baseline (or state) of another gear geometry than the monitor's: one line saying what differs."""
+
+
 class ObservationError(DiagnosticsError, ValueError):
     """An observation a chart cannot take (NaN or infinite)."""
 

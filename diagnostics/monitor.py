@@ -302,7 +302,8 @@ class ConditionMonitor:
     """The streaming core (see the module docstring).
 
     ``baseline``: a frozen baseline to monitor with from the start (phase II at once); None learns it
-    from the first ``config.learn_windows`` windows. ``reference_tsa``: the healthy TSA for the
+    from the first ``config.learn_windows`` windows. A baseline of another geometry than
+    ``config.geometry`` is refused (:class:`~diagnostics.errors.GeometryError`). ``reference_tsa``: the healthy TSA for the
     per-tooth features when a baseline is given (learned in phase I otherwise).
     """
 
@@ -344,6 +345,7 @@ class ConditionMonitor:
         self.missing: dict[str, str] = {}
         self.baseline: Baseline | None = None
         if baseline is not None:
+            baseline.check_geometry(self.config.geometry)
             self._freeze(baseline)
 
     # -- public state ---------------------------------------------------------------------------
@@ -579,7 +581,7 @@ class ConditionMonitor:
             except DiagnosticsError as exc:
                 missing[name] = str(exc)
         self._learning = {n: [] for n in self._names}
-        baseline = Baseline(features=designed) if designed else None
+        baseline = Baseline(features=designed, geometry=self.config.geometry) if designed else None
         if baseline is None:  # nothing could be designed: learn again from the next windows
             self._learn_count = 0
             return BaselineEvent(window_index, None, missing)

@@ -38,6 +38,11 @@ from services.recording import RecordingError, RecordingReader, kind_of
 BATCH_CHUNKS = 64
 
 
+class GeometryMismatch(RecordingError):
+    """A recorded stream that the configured geometry (or the baseline's) does not fit, e.g. its
+    sample rate: analysing it would chart windows of another geometry than the baseline's."""
+
+
 @dataclass
 class GearboxAnalysis:
     gearbox: str
@@ -160,6 +165,8 @@ def analyze(
                 stream.accept_tach(message.data)
             continue
         stream.accept_accel(message.data)
+        if stream.geometry_refused is not None:
+            raise GeometryMismatch(f"gearbox {gearbox}: {stream.geometry_refused}")
         pending[gearbox] += 1
         if pending[gearbox] >= BATCH_CHUNKS:
             drain(gearbox)
@@ -233,22 +240,13 @@ def configure(parser) -> None:
 
 def run(args) -> int:
     from services.cli import UsageError
+    from diagnostics.errors import GeometryError
     from services.config import MonitorNodeConfig
 
     geometry = geometry_settings(args)
     if args.from_recording and (geometry or any(v is not None for v in (args.learn, args.features, args.charts, args.detector))):
         raise UsageError("--from-recording takes the monitor settings from the recording: drop "
                          "--learn/--features/--charts/--detector and the geometry flags")
-    try:
-        node = MonitorNodeConfig(
-            **{k: getattr(args, k) for k in ("learn", "features", "charts", "detector") if getattr(args, k) is not None},
-            **geometry,
-        )
-        monitor_config = node.monitor_config()
-        keys.gearbox_pattern(args.gearbox)
-    except (ValidationError, ValueError) as exc:
-        raise UsageError(str(exc).splitlines()[0] if not isinstance(exc, ValidationError) else
-                         "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())) from None
     baseline = None
     if args.baseline is not None:
         from diagnostics.baseline import Baseline
@@ -259,12 +257,29 @@ def run(args) -> int:
             raise UsageError(f"--baseline {args.baseline}: {exc.strerror or exc}") from None
         except ValidationError as exc:
             raise UsageError(f"--baseline {args.baseline}: not a baseline: {exc.errors()[0]['msg']}") from None
+    # A baseline brings the geometry it was learned with; flags that contradict it are refused.
+    base = None if baseline is None else baseline.geometry
+    try:
+        node = MonitorNodeConfig(
+            **{k: getattr(args, k) for k in ("learn", "features", "charts", "detector") if getattr(args, k) is not None},
+            **geometry,
+        )
+        monitor_config = node.monitor_config(base=base)
+        keys.gearbox_pattern(args.gearbox)
+        if baseline is not None:
+            baseline.check_geometry(monitor_config.geometry)
+    except (ValidationError, ValueError) as exc:
+        where = f"--baseline {args.baseline}: " if isinstance(exc, GeometryError) else ""
+        raise UsageError(where + (str(exc).splitlines()[0] if not isinstance(exc, ValidationError) else
+                         "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()))) from None
 
     out = sys.stdout
     on_alarm = (lambda a: out.write(a.model_dump_json() + "\n")) if args.json else (lambda a: out.write(alarm_line(a) + "\n"))
     try:
         analysis = analyze(args.file, monitor_config, baseline, args.from_recording, args.gearbox, on_alarm,
-                           config_for_rate=lambda rate: node.monitor_config(sample_rate=rate))
+                           config_for_rate=lambda rate: node.monitor_config(sample_rate=rate, base=base))
+    except GeometryMismatch as exc:
+        raise UsageError(f"{args.file}: {exc}") from None
     except RecordingError as exc:
         sys.stderr.write(f"gearmon analyze: error: {exc}\n")
         return 1

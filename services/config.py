@@ -150,13 +150,38 @@ class MonitorNodeConfig(NodeConfig, GeometrySettings):
             raise ValueError("give either learn or baseline, not both")
         if self.baseline is not None and not self.baseline.is_file():
             raise ValueError(f"baseline file {self.baseline} does not exist")
-        self.monitor_config()  # the diagnostics settings must make a valid monitor
+        config = self.monitor_config()  # the diagnostics settings must make a valid monitor
+        if self.baseline is not None:
+            from diagnostics.errors import GeometryError
+
+            try:
+                self.load_baseline().check_geometry(config.geometry)
+            except GeometryError as exc:
+                raise ValueError(f"baseline file {self.baseline}: {exc}") from None
         return self
+
+    def load_baseline(self):
+        """The --baseline file as a diagnostics.baseline.Baseline (None without one); a ValueError
+        naming the file when it is no baseline."""
+        if self.baseline is None:
+            return None
+        from diagnostics.baseline import Baseline
+
+        try:
+            return Baseline.model_validate_json(self.baseline.read_text())
+        except OSError as exc:
+            raise ValueError(f"baseline file {self.baseline}: {exc.strerror or exc}") from None
+        except ValidationError as exc:
+            raise ValueError(f"baseline file {self.baseline}: not a baseline: {exc.errors()[0]['msg']}") from None
 
     def monitor_config(self, sample_rate: float | None = None, base: Geometry | None = None):
         """The diagnostics.monitor.MonitorConfig of every gearbox this node watches; ``sample_rate``:
-        the stream's own (when the settings do not fix it), ``base``: a baseline's geometry."""
+        the stream's own (when the settings do not fix it), ``base``: a baseline's geometry (default:
+        the --baseline file's, so that a baseline brings the geometry it was learned with)."""
         from diagnostics.monitor import MonitorConfig
+
+        if base is None and self.baseline is not None:
+            base = self.load_baseline().geometry
 
         data = dict(self.diagnostics)
         if self.detector is not None:
@@ -256,7 +281,10 @@ def load(model: type[Model], args: argparse.Namespace, section: str) -> Model:
     except ValidationError as exc:
         problems = []
         for err in exc.errors():
-            field = ".".join(str(p) for p in err["loc"]) or "(settings)"
+            if not err["loc"]:  # a check across fields: its message says what is wrong
+                problems.append(err["msg"].removeprefix("Value error, "))
+                continue
+            field = ".".join(str(p) for p in err["loc"])
             top = str(err["loc"][0]) if err["loc"] else ""
             source = f"--{top.replace('_', '-')}" if top in from_flags else (
                 f"{args.config} [{section}]" if top in from_file else "settings"

@@ -114,6 +114,7 @@ class GearboxStream:
         # sample rate -> the MonitorConfig for a stream of that rate (the geometry settings resolved
         # at the stream's own rate); None: the monitor's configured rate is the only one accepted.
         self.config_for_rate = config_for_rate
+        self.geometry_refused: str | None = None  # why the last stream's rate did not fit the geometry
         self.node = node
         self.sample_rate: float | None = None
         self.counters = {
@@ -267,11 +268,13 @@ class GearboxStream:
                 if config != monitor.config:
                     self.monitor = ConditionMonitor(config, baseline=monitor.baseline)
             except (ValueError, DiagnosticsError) as exc:
-                self.reject("sample_rate", f"sample rate {rate:g} Hz: {str(exc).splitlines()[0]}")
+                self.geometry_refused = f"sample rate {rate:g} Hz: {str(exc).splitlines()[0]}"
+                self.reject("sample_rate", self.geometry_refused)
                 return False
         configured = self.monitor.config.sample_rate
         if rate != configured:
-            self.reject("sample_rate", f"sample rate {rate:g} Hz, but the monitor is set for {configured:g} Hz")
+            self.geometry_refused = f"sample rate {rate:g} Hz, but the monitor is set for {configured:g} Hz"
+            self.reject("sample_rate", self.geometry_refused)
             return False
         return True
 
@@ -433,9 +436,7 @@ class MonitorNode:
         self._cursor = -1
         self._baseline = None
         if config.baseline is not None:
-            from diagnostics.baseline import Baseline
-
-            self._baseline = Baseline.model_validate_json(config.baseline.read_text())
+            self._baseline = config.load_baseline()
         if config.state_dir is not None:
             config.state_dir.mkdir(parents=True, exist_ok=True)
 

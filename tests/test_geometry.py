@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from schemas import accel_chunk
+from schemas import accel_chunk, keys
 from schemas.geometry import (
     PAPER_SAMPLE_RATE,
     PAPER_SHAFT_HZ,
@@ -158,3 +158,78 @@ def test_a_stream_whose_rate_contradicts_the_set_rate_is_refused_as_a_sensor_fau
         stream.accept_accel(payload)
     assert stream.counters["rejected_sample_rate"] == 4 and stream.sensor_fault
     assert "25000 Hz, but the monitor is set for 30800 Hz" in stream.faults[-1]
+
+
+# -- a baseline records its geometry -------------------------------------------------------------
+
+
+def _learned_baseline(geometry: Geometry):
+    from diagnostics.monitor import ConditionMonitor, MonitorConfig
+
+    monitor = ConditionMonitor(MonitorConfig(learn_windows=5, **geometry.model_dump()))
+    x = np.random.default_rng(1).normal(0.0, 0.07, 6 * geometry.window)
+    events = monitor.push(0, x)
+    return next(e.baseline for e in events if type(e).__name__ == "BaselineEvent")
+
+
+def test_a_learned_baseline_records_its_geometry_and_a_baseline_without_one_is_the_papers_rig():
+    import json
+
+    from diagnostics.baseline import Baseline
+
+    odd = Geometry(sample_rate=25_000.0, teeth=20, shaft_hz=23.7, window=2110)
+    baseline = _learned_baseline(odd)
+    assert baseline.geometry == odd
+    assert Baseline.model_validate_json(baseline.model_dump_json()) == baseline
+    old = json.loads(_learned_baseline(Geometry()).model_dump_json())
+    del old["geometry"]  # a file saved before baselines recorded their geometry
+    assert Baseline.model_validate(old).geometry == Geometry()
+
+
+def test_a_monitor_refuses_a_baseline_of_another_geometry():
+    from diagnostics.errors import GeometryError
+    from diagnostics.monitor import ConditionMonitor, MonitorConfig
+
+    baseline = _learned_baseline(Geometry())
+    ConditionMonitor(MonitorConfig(), baseline=baseline)  # the same geometry: taken
+    with pytest.raises(GeometryError, match=r"learned with teeth 14 \(not 20\)"):
+        ConditionMonitor(MonitorConfig(teeth=20), baseline=baseline)
+    with pytest.raises(GeometryError, match=r"sample_rate 30800 \(not 25000\).*window 2800 \(not 2273\)"):
+        ConditionMonitor(MonitorConfig(sample_rate=25_000.0, revolutions=2), baseline=baseline)
+
+
+def _recording(path, fs: float, seconds: float, gearbox: str = "gb1"):
+    from services.recording import RecordingWriter, channel_spec_for, sensor_time_ns
+
+    writer = RecordingWriter(path)
+    key = keys.accel(gearbox)
+    for k, payload in enumerate(_chunks(fs, int(seconds * fs), 500)):
+        writer.write(channel_spec_for(key), payload, log_time=1_000_000_000 + k * 1_000_000,
+                     publish_time=sensor_time_ns("accel", payload))
+    writer.close()
+    return path
+
+
+def test_analyze_and_monitor_refuse_a_baseline_of_another_geometry_in_one_line(tmp_path, capsys):
+    from services.cli import main
+
+    paper = tmp_path / "paper.baseline.json"
+    paper.write_text(_learned_baseline(Geometry()).model_dump_json())
+    odd_geometry = Geometry(sample_rate=25_000.0, shaft_hz=23.7, window=2110)
+    odd = tmp_path / "odd.baseline.json"
+    odd.write_text(_learned_baseline(odd_geometry).model_dump_json())
+    recording = _recording(tmp_path / "odd.mcap", 25_000.0, 2.0)
+    for argv in (
+        ["analyze", str(recording), "--baseline", str(paper)],  # the recording's rate is not the baseline's
+        ["analyze", str(recording), "--baseline", str(odd), "--teeth", "20"],
+        ["analyze", str(recording), "--baseline", str(odd), "--window-revs", "3"],
+        ["monitor", "--baseline", str(paper), "--teeth", "20", "--connect", "tcp/127.0.0.1:1"],
+        ["monitor", "--baseline", str(odd), "--sample-rate", "30800", "--connect", "tcp/127.0.0.1:1"],
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "geometry" in err, (argv, err)
+    # The baseline of the recording's geometry needs no flags: it brings its geometry along.
+    assert main(["analyze", str(recording), "--baseline", str(odd)]) == 0
+    out = capsys.readouterr().out
+    assert f"{2 * 25_000 // 2110} windows" in out and "rejected 0" in out
