@@ -9,6 +9,9 @@ A crack on pinion tooth 0 lowers k_e by the fraction ``crack`` while (u mod z1) 
 [0, crack_mesh_periods): once per pinion revolution (Fig 5). Its edges are jumps; the integrator
 is told both sides (``side``) so that it can restart the acceleration there.
 
+With ``profile="smooth"`` the loss instead varies along the path of contact (the potential-energy
+model of gearmodel.crack_stiffness) and k_e has no jump.
+
 Only exactly rounded operations (floor, +, -, *, /, comparisons) are used, element by element,
 so the value at a given angle never depends on how the samples were split into blocks.
 """
@@ -34,22 +37,34 @@ def two_pair_fraction(phase: np.ndarray, contact_ratio: float, ramp_fraction: fl
     return np.clip(np.where(p < 0.5 * (1.0 + e), first, second), 0.0, 1.0)
 
 
+CRACK_PROFILES = ("step", "smooth")
+
+
 def mesh_stiffness(
-    mesh_position: np.ndarray, params: GearParameters, crack: float = 0.0, side: str = "right"
+    mesh_position: np.ndarray, params: GearParameters, crack: float = 0.0, side: str = "right",
+    profile: str = "step",
 ) -> np.ndarray:
     """k_e (N/m) at mesh positions ``mesh_position`` (u, in mesh periods from the cracked tooth's entry).
 
     k_e is right-continuous: at a crack's edge the value is the one that holds from there on.
     ``side="left"`` gives the limit from before instead (the two differ only at those edges).
+    ``profile``: "step" (the paper's) or "smooth" (continuous, so both sides are the same).
     """
     if not 0.0 <= crack < 1.0:
         raise ValueError(f"crack must be a fraction in [0, 1), got {crack!r}")
     if side not in ("right", "left"):
         raise ValueError(f"side must be 'right' or 'left', got {side!r}")
+    if profile not in CRACK_PROFILES:
+        raise ValueError(f"crack profile must be one of {', '.join(CRACK_PROFILES)}, got {profile!r}")
     u = np.asarray(mesh_position, dtype=np.float64)
     whole = np.floor(u)
     g = two_pair_fraction(u - whole, params.contact_ratio, params.ramp_fraction)
     k = params.k_min + (params.k_max - params.k_min) * g
+    if crack > 0.0 and profile == "smooth":
+        from gearmodel.crack_stiffness import smooth_crack_loss
+
+        tooth_u = u - params.z1 * np.floor(u / params.z1)
+        return k * (1.0 - smooth_crack_loss(tooth_u, params, crack))
     if crack > 0.0:
         tooth_u = u - params.z1 * np.floor(u / params.z1)
         D = params.crack_mesh_periods

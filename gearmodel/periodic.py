@@ -22,7 +22,7 @@ from gearmodel.parameters import GearParameters
 class PeriodicResponse:
     """The periodic response of the stationary gearbox (speed params.shaft_hz, torque params.motor_torque)."""
 
-    def __init__(self, params: GearParameters | None = None, crack: float = 0.0) -> None:
+    def __init__(self, params: GearParameters | None = None, crack: float = 0.0, crack_profile: str = "step") -> None:
         self.params = params = GearParameters() if params is None else params
         spr = params.samples_per_rev
         if abs(spr - round(spr)) > 1e-9 * spr:
@@ -36,8 +36,8 @@ class PeriodicResponse:
         index = np.arange(n, dtype=np.int64)
         # The same mesh positions as Gearbox's stationary stream (u = i f_m / fs).
         u = index * params.mesh_hz / params.fs
-        self.mesh_stiffness = mesh_stiffness(u, params, crack)
-        before = mesh_stiffness(u, params, crack, side="left")  # differs at the crack's edges
+        self.mesh_stiffness = mesh_stiffness(u, params, crack, profile=crack_profile)
+        before = mesh_stiffness(u, params, crack, side="left", profile=crack_profile)  # differs at the crack's edges
         force = np.full(n, params.motor_torque)  # load factors: the force is motor_torque * F_unit
         sys = self.system
         ndof = len(sys.V)
