@@ -177,6 +177,11 @@ class Source(Message):
     noise_var: float = Field(..., ge=0, description="Variance of the added measurement noise ((m/s^2)^2).")
     seed: int = Field(..., ge=0, description="Seed of the measurement noise.")
     parameters: dict[str, Any] = Field(..., description="The model's parameters (gearmodel.parameters.GearParameters as JSON).")
+    realism: dict[str, Any] = Field(
+        default_factory=dict,
+        description="The simulator's realism options that differ from the paper's (services.realism.Realism "
+                    "field names: crack_profile, antialias, speed_fluctuation, tach_offset, ...); empty: the paper's stream.",
+    )
     started_wall_time_s: float = Field(..., description="Unix time (s) when the source started.")
 
 

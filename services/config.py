@@ -23,6 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from schemas import keys
 from schemas.geometry import Geometry, GeometrySettings, window_samples
 from services.cli import UsageError
+from services.realism import Realism
 from services.session import DEFAULT_CONNECT, zenoh_config
 
 
@@ -71,7 +72,9 @@ class RouterConfig(NodeConfig):
         )
 
 
-class SimConfig(NodeConfig):
+class SimConfig(NodeConfig, Realism):
+    """The simulator node; the realism options (services.realism) are its fields too."""
+
     gearbox: str
     crack: float = Field(0.0, ge=0.0, lt=1.0, description="crack level after the onset (0.10 = 10 %)")
     onset: float = Field(0.0, ge=0.0, description="sensor time (s) at which the crack appears")
@@ -86,6 +89,11 @@ class SimConfig(NodeConfig):
     @classmethod
     def _gearbox(cls, v: str) -> str:
         return keys.check_gearbox_id(v)
+
+    @model_validator(mode="after")
+    def _crack_fits_the_profile(self):
+        self.check_crack(self.crack)
+        return self
 
     @field_validator("speed", mode="before")
     @classmethod

@@ -28,6 +28,7 @@ from schemas import accel_chunk, keys
 from schemas.messages import NodeStatus, Source, Tach
 from services import gearmon_version
 from services.config import SimConfig, add_config_argument, default_help, load
+from services.realism import Realism
 from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
 
@@ -47,6 +48,9 @@ def configure(parser) -> None:
                         help="sensor seconds to publish, then exit (default: until Ctrl-C)")
     parser.add_argument("--chunk", type=int, default=None, metavar="SAMPLES",
                         help=default_help(SimConfig, "chunk", "samples per published chunk"))
+    from services.realism import add_arguments
+
+    add_arguments(parser, with_defaults=False)
     add_session_arguments(parser)
     add_config_argument(parser)
 
@@ -141,6 +145,7 @@ def source(config: SimConfig, node: str, gearbox) -> Source:
         sample_rate=float(gearbox.fs), chunk=config.chunk, speed=None if math.isinf(config.speed) else config.speed,
         duration_s=config.duration, dof=gearbox.dof, crack=config.crack, onset_s=config.onset,
         noise_var=config.noise_var, seed=config.seed, parameters=gearbox.params.model_dump(mode="json"),
+        realism=Realism.model_validate(config.model_dump(include=set(Realism.model_fields))).changed(),
         started_wall_time_s=time.time(),
     )
 
@@ -150,7 +155,8 @@ def main(config: SimConfig, stop: threading.Event | None = None) -> int:
     from gearmodel.parameters import GearParameters
 
     stop = stop or threading.Event()
-    gearbox = Gearbox(GearParameters(), crack=0.0, noise_var=config.noise_var, seed=config.seed, dof="y1")
+    gearbox = Gearbox(GearParameters(), crack=0.0, noise_var=config.noise_var, seed=config.seed, dof="y1",
+                      **config.gearbox_options())
     fs = float(gearbox.fs)
     onset_index = round(config.onset * fs)
     total = None if config.duration is None else round(config.duration * fs)

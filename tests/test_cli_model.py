@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-NPZ_ARRAYS = {"t", "fs", "mesh_stiffness", "acceleration", "dofs", "channel", "signal", "M", "C", "K0", "V", "F", "q0", "v0"}
+NPZ_ARRAYS = {"t", "fs", "mesh_stiffness", "acceleration", "dofs", "channel", "signal", "tach_indices",
+              "M", "C", "K0", "V", "F", "q0", "v0"}
 
 
 def gearmon(*args):
@@ -93,6 +94,14 @@ def test_an_independent_integrator_reproduces_the_acceleration(record):
         (["--crack", "0", "--duration", "0"], "--duration"),
         (["--crack", "0", "--duration", "1", "--dof", "q7"], "--dof"),
         (["--crack", "0", "--duration", "1", "--noise-var", "-2"], "--noise-var"),
+        (["--crack", "0", "--duration", "1", "--antialias", "20000"], "--antialias"),
+        (["--crack", "0", "--duration", "1", "--antialias", "9000", "--oversample", "0"], "--oversample"),
+        (["--crack", "0", "--duration", "1", "--tach-offset", "1400"], "--tach-offset"),
+        (["--crack", "0", "--duration", "1", "--tach-jitter", "-1"], "--tach-jitter"),
+        (["--crack", "0", "--duration", "1", "--speed-fluctuation", "-1"], "--speed-fluctuation"),
+        (["--crack", "0", "--duration", "1", "--fluctuation-hz", "0"], "--fluctuation-hz"),
+        (["--crack", "0", "--duration", "1", "--speed-fluctuation", "1", "--method", "periodic"], "--speed-fluctuation"),
+        (["--crack", "0.9", "--duration", "1", "--crack-profile", "smooth"], "--crack"),
     ],
 )
 def test_bad_arguments_are_one_line_exit_2_and_no_file(tmp_path, args, word):
@@ -107,3 +116,20 @@ def test_unwritable_output_is_exit_2(tmp_path, where):
     proc = gearmon("simulate", "--crack", "0", "--duration", "0.01", "--out", str(tmp_path / where))
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--out" in proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_with_the_realism_flags_writes_what_they_describe(tmp_path):
+    out = tmp_path / "real.npz"
+    proc = gearmon("simulate", "--crack", "0.05", "--duration", "0.2", "--noise-var", "0.001", "--out", str(out),
+                   "--crack-profile", "smooth", "--antialias", "10000", "--tach-offset", "3", "--noise-colour", "pink",
+                   "--method", "periodic")
+    assert proc.returncode == 0, proc.stderr
+    assert "Realism: crack_profile smooth, antialias 10000.0, tach_offset 3.0, noise_colour pink." in proc.stdout
+    with np.load(out) as data:
+        assert list(data["tach_indices"]) == [3 + 1400 * i for i in range(5)]
+        k = data["mesh_stiffness"]
+    paper = tmp_path / "paper.npz"
+    assert gearmon("simulate", "--crack", "0.05", "--duration", "0.2", "--out", str(paper), "--method", "periodic").returncode == 0
+    with np.load(paper) as data:
+        assert list(data["tach_indices"]) == [1400 * i for i in range(5)]
+        assert np.max(np.abs(np.diff(k))) < np.max(np.abs(np.diff(data["mesh_stiffness"])))  # no crack edge

@@ -22,9 +22,9 @@ from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse
 QUICK = GearParameters(transient_s=0.01)  # the start-up length does not matter here
 
 
-def one_run(params, crack, onset_index, total, noise_var=0.001, seed=0):
+def one_run(params, crack, onset_index, total, noise_var=0.001, seed=0, **realism):
     """The reference: one call up to the onset healthy, one call for the rest with the crack."""
-    gb = Gearbox(params, crack=0.0, noise_var=noise_var, seed=seed, dof="y1")
+    gb = Gearbox(params, crack=0.0, noise_var=noise_var, seed=seed, dof="y1", **realism)
     blocks = [gb.generate(min(onset_index, total))] if onset_index > 0 else []
     gb.crack = crack
     blocks.append(gb.generate(total - sum(len(b.signal) for b in blocks)))
@@ -38,9 +38,15 @@ def one_run(params, crack, onset_index, total, noise_var=0.001, seed=0):
     (500, 0, 7_777),  # cracked from the start; the last chunk short
     (7000, 3_333, 15_000),  # chunks larger than 0.2 s
 ])
-def test_chunks_from_model_blocks_equal_one_long_run_to_the_bit(chunk, onset_index, total):
-    signal, t, pulses = one_run(QUICK, 0.1, onset_index, total)
-    gb = Gearbox(QUICK, crack=0.0, noise_var=0.001, seed=0, dof="y1")
+@pytest.mark.parametrize("realism", [{}, "everything"])
+def test_chunks_from_model_blocks_equal_one_long_run_to_the_bit(chunk, onset_index, total, realism):
+    if realism == "everything":  # every realism option of `gearmon sim`, as the node builds them
+        from services.realism import Realism
+
+        realism = Realism(crack_profile="smooth", antialias=9000.0, speed_fluctuation=0.5, fluctuation_hz=3.0,
+                          tach_offset=2.5, tach_jitter=1.0, noise_colour="band").gearbox_options()
+    signal, t, pulses = one_run(QUICK, 0.1, onset_index, total, **realism)
+    gb = Gearbox(QUICK, crack=0.0, noise_var=0.001, seed=0, dof="y1", **realism)
     feed = ChunkFeed(gb, model_block(chunk, gb.fs), onset_index, 0.1, total)
     got_signal, got_pulses, produced = [], [], 0
     while produced < total:
@@ -83,3 +89,13 @@ def test_the_sim_process_publishes_the_samples_of_one_long_run(tmp_path):
     assert np.array_equal(np.concatenate([c[2] for c in chunks]), signal.astype("<f4"))
     assert [c[1] for c in chunks] == [float(t[c[0]]) for c in chunks]
     assert sorted(i for m in tachs for i in m.pulse_indices) == pulses.tolist()
+
+
+def test_the_source_record_names_the_realism_options_that_differ_from_the_papers():
+    from services.config import SimConfig
+    from services.sim import source
+
+    gb = Gearbox(QUICK)
+    assert source(SimConfig(gearbox="g1"), "sim-1", gb).realism == {}
+    config = SimConfig(gearbox="g1", crack_profile="smooth", tach_offset=2.0, noise_colour="pink")
+    assert source(config, "sim-1", gb).realism == {"crack_profile": "smooth", "tach_offset": 2.0, "noise_colour": "pink"}

@@ -3,9 +3,13 @@
 The start-up transient is simulated from static equilibrium and discarded; t starts at 0 after it.
 The file holds exactly: t (N,), fs (), mesh_stiffness (N,) the k_e(t) used, acceleration (N, 10)
 all DOFs, dofs (10,) their names, channel () the measured DOF, signal (N,) the measured channel
-(noisy when --noise-var is given), and the system integrated, M q'' + C q' + (K0 + k_e(t) V V^T) q = F:
+(noisy when --noise-var is given), tach_indices (k,) the samples of the tach pulses, and the system integrated, M q'' + C q' + (K0 + k_e(t) V V^T) q = F:
 M, C, K0 (10, 10), V, F (10,), with the state q0, v0 (10,) at t[0]. Between samples k_e is linear,
 except at a crack's edges, where it jumps and the sample holds the value from that instant on.
+
+The realism flags (--crack-profile, --antialias, --speed-fluctuation, --tach-offset, --tach-jitter,
+--noise-colour; docs/model.md) change the stream; none given, it is the paper's. With them the
+file's tach_indices are the pulses as the tach gave them and signal/acceleration are as sampled.
 
 A one-paragraph summary goes to stdout: duration, samples, mean window STD (2800-sample windows)
 and the strongest mesh harmonics.
@@ -32,9 +36,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="newmark: time stepping (default); periodic: the stationary periodic solution, repeated",
     )  # fmt: skip
     parser.add_argument("--out", required=True, help="output .npz file")
+    from services.realism import add_arguments
+
+    add_arguments(parser)
 
 
-def _check(args: argparse.Namespace) -> None:
+def _check(args: argparse.Namespace):
     from gearmodel.matrices import DOFS
 
     if not (math.isfinite(args.crack) and 0.0 <= args.crack < 1.0):
@@ -45,9 +52,19 @@ def _check(args: argparse.Namespace) -> None:
         raise UsageError(f"--noise-var must be >= 0, got {args.noise_var}")
     if args.dof not in DOFS:
         raise UsageError(f"--dof must be one of {', '.join(DOFS)}, got {args.dof!r}")
+    from services.realism import from_args
+
+    realism = from_args(args)
+    if args.method == "periodic" and realism.speed_fluctuation:
+        raise UsageError("--method periodic is for constant speed: it cannot take --speed-fluctuation")
+    try:
+        realism.check_crack(args.crack)
+    except ValueError as exc:
+        raise UsageError(f"--crack {args.crack}: {exc}") from None
     parent = os.path.dirname(os.path.abspath(args.out))
     if os.path.isdir(args.out) or not os.path.isdir(parent) or not os.access(parent, os.W_OK):
         raise UsageError(f"--out {args.out!r} is not a writable file path")
+    return realism
 
 
 def summary(sim, duration: float) -> str:
@@ -82,12 +99,13 @@ def summary(sim, duration: float) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    _check(args)
+    realism = _check(args)
     import numpy as np
 
     from gearmodel.simulation import simulate
 
-    sim = simulate(crack=args.crack, duration=args.duration, noise_var=args.noise_var, seed=args.seed, dof=args.dof, method=args.method)
+    sim = simulate(crack=args.crack, duration=args.duration, noise_var=args.noise_var, seed=args.seed, dof=args.dof,
+                   method=args.method, **realism.gearbox_options())
     arrays = {
         "t": sim.t,
         "fs": np.array(sim.fs),
@@ -96,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         "dofs": np.array(sim.dofs),
         "channel": np.array(sim.channel),
         "signal": sim.signal,
+        "tach_indices": sim.tach_indices,
         "M": sim.system.M,
         "C": sim.system.C,
         "K0": sim.system.K0,
@@ -114,4 +133,6 @@ def run(args: argparse.Namespace) -> int:
             os.remove(tmp)
         raise UsageError(f"cannot write --out {args.out!r}: {exc.strerror or exc}") from None
     print(summary(sim, args.duration))
+    if realism.changed():
+        print("Realism: " + ", ".join(f"{k} {v}" for k, v in realism.changed().items()) + ".")
     return 0
