@@ -21,6 +21,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from schemas import accel_chunk
+from services.continuity import IndexContinuity
 from services.record import SOURCE_METADATA_PREFIX
 from services.recording import RecordingError, RecordingReader, kind_of
 
@@ -88,6 +89,7 @@ def sources_of(records: list[tuple[str, dict[str, str]]]) -> dict[str, list[dict
 def summarize(path: str | Path) -> RecordingSummary:
     reader = RecordingReader(path)
     channels: dict[str, ChannelSummary] = {}
+    continuity: dict[str, IndexContinuity] = {}
     for message in reader.messages():
         c = channels.get(message.topic)
         if c is None:
@@ -98,7 +100,7 @@ def summarize(path: str | Path) -> RecordingSummary:
         c.first_log_ns = message.log_time if c.first_log_ns is None else min(c.first_log_ns, message.log_time)
         c.last_log_ns = message.log_time if c.last_log_ns is None else max(c.last_log_ns, message.log_time)
         if kind_of(message.topic) == "accel":
-            _check_samples(c, message.data)
+            _check_samples(c, continuity.setdefault(message.topic, IndexContinuity(MAX_GAPS_LISTED)), message.data)
     schemas = {}
     for spec in reader.channels.values():
         if spec.schema_name:
@@ -123,21 +125,17 @@ def summarize(path: str | Path) -> RecordingSummary:
     )
 
 
-def _check_samples(c: ChannelSummary, payload: bytes) -> None:
+def _check_samples(c: ChannelSummary, continuity: IndexContinuity, payload: bytes) -> None:
     try:
         chunk = accel_chunk.decode(payload)
     except accel_chunk.ChunkDecodeError:
         c.undecodable += 1
         return
     n = chunk.samples.size
-    if c.end_sample is not None:
-        if chunk.first_index > c.end_sample:
-            c.gaps += 1
-            c.missing_samples += chunk.first_index - c.end_sample
-            if len(c.gap_list) < MAX_GAPS_LISTED:
-                c.gap_list.append((c.end_sample, chunk.first_index))
-        elif chunk.first_index < c.end_sample:
-            c.overlaps += 1
+    hole = continuity.push(chunk.first_index, n)
+    c.gaps, c.missing_samples, c.overlaps = continuity.gaps, continuity.missing_samples, continuity.overlaps
+    if hole is not None and len(c.gap_list) < MAX_GAPS_LISTED:
+        c.gap_list.append((hole.expected, hole.got))
     if c.first_sample is None:
         c.first_sample = chunk.first_index
     c.samples += n

@@ -7,6 +7,14 @@ received, publish time = its sensor time. Chunks are closed at --chunk-size and 
 at most about that long; `gearmon recover` makes such a file indexed again. SIGINT and SIGTERM
 finish the file properly (summary and index).
 
+The recorder checks, as they arrive, that the acceleration chunks of every gearbox follow each
+other by sample index. Samples lost on the way to it (a recorder stalled longer than its router
+waits for it: zenoh then drops what it queued, see docs/reliability.md) are reported the moment
+the next chunk shows the hole: one stderr line naming the gearbox, the index range, the number of
+samples and the seconds of signal, and the recorder's status (gearmon/<gearbox>/status, role
+"record", also written into the recording) counts them (gaps, missed_samples) and lists the last
+losses. The status goes out every --status-period seconds for each gearbox recorded.
+
 At most --inbox messages wait between Zenoh and the writer: when the writer falls behind, the
 subscriber callback blocks, and blocking congestion control paces the publishers instead of the
 recorder's memory growing. On the way out the callback stops blocking and what is still in flight
@@ -26,6 +34,7 @@ from __future__ import annotations
 
 import json
 import queue
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -33,10 +42,13 @@ from operator import itemgetter
 from pathlib import Path
 from typing import Callable, Literal, Sequence
 
+import zenoh
 from pydantic import Field, model_validator
 
-from schemas import keys
+from schemas import accel_chunk, keys
+from schemas.messages import NodeStatus
 from services import gearmon_version
+from services.continuity import IndexContinuity
 from services.config import NodeConfig, add_config_argument, default_help, load
 from services.recording import (
     COMPRESSIONS,
@@ -67,6 +79,7 @@ class RecordConfig(NodeConfig):
     state_timeout: float = Field(1.0, ge=0, description="seconds to wait for the monitors' state")
     inbox: int = Field(1024, ge=1, description="messages waiting for the writer at most; a full inbox paces the publishers")
     duration: float | None = Field(None, gt=0, description="stop by itself after this many seconds")
+    status_period: float = Field(1.0, gt=0, description="wall seconds between the status messages of each gearbox")
 
     @model_validator(mode="after")
     def _one_rotation(self) -> "RecordConfig":
@@ -90,6 +103,7 @@ class Recorder:
         # The rotation thresholds, infinite when not rotating on that quantity.
         self._rotate_bytes = float("inf") if config.rotate_size is None else config.rotate_size * 1e6
         self._rotate_due = float("inf")  # monotonic time of the next rotation by time
+        self.losses: LossWatch | None = None  # what main() found missing in the accel streams
 
     def _path(self) -> Path:
         out = self.config.out
@@ -251,6 +265,63 @@ class PhaseWatch:
         return []
 
 
+class LossWatch:
+    """The recorder's own check that it got every sample: the acceleration chunks of each gearbox,
+    in the order they arrive, must follow each other by sample index (services.continuity). A hole
+    is reported at once (``say``, one line) and counted in the recorder's status of that gearbox.
+
+    At most ``max_streams`` gearboxes are followed (beyond them chunks are counted as
+    ``untracked``); chunks that do not decode or whose key is no gearbox id are not checked."""
+
+    RECENT = 5  # losses listed in a status
+
+    def __init__(self, node: str, say: Callable[[str], None], max_streams: int = 4096):
+        self.node, self.say, self.max_streams = node, say, max_streams
+        self.streams: dict[str, IndexContinuity] = {}
+        self.recent: dict[str, list[str]] = {}
+        self.rates: dict[str, float] = {}
+        self.untracked = 0
+        self.changed: set[str] = set()  # gearboxes with a loss not yet in a status
+
+    def check(self, items: Sequence[Received]) -> None:
+        for key, payload, _, _ in items:
+            if not key.endswith("/accel"):
+                continue
+            try:
+                gearbox = keys.check_gearbox_id(keys.gearbox_of(key))
+                chunk = accel_chunk.decode(payload)
+            except ValueError:  # ChunkDecodeError included: the monitor rejects and counts those
+                continue
+            stream = self.streams.get(gearbox)
+            if stream is None:
+                if len(self.streams) >= self.max_streams:
+                    self.untracked += 1
+                    continue
+                stream = self.streams[gearbox] = IndexContinuity()
+            self.rates[gearbox] = chunk.sample_rate
+            hole = stream.push(chunk.first_index, chunk.samples.size)
+            if hole is not None:
+                seconds = hole.missing / chunk.sample_rate
+                what = (f"lost {hole.missing} samples of {gearbox} ({seconds:.3f} s of signal): "
+                        f"indices {hole.expected}..{hole.got - 1} never reached the recorder")
+                self.say(what)
+                recent = self.recent.setdefault(gearbox, [])
+                recent.append(what)
+                del recent[:-self.RECENT]
+                self.changed.add(gearbox)
+
+    def status(self, gearbox: str, state: str) -> NodeStatus:
+        stream = self.streams[gearbox]
+        counters = {"chunks": stream.chunks, "samples": stream.samples, "gaps": stream.gaps,
+                    "missed_samples": stream.missing_samples, "overlaps": stream.overlaps}
+        if self.untracked:
+            counters["untracked_chunks"] = self.untracked
+        return NodeStatus(
+            gearbox=gearbox, node=self.node, role="record", state=state, faults=list(self.recent.get(gearbox, ())),
+            counters=counters, last_index=None if stream.end is None else stream.end - 1, wall_time_s=time.time(),
+        )
+
+
 @dataclass
 class StateReply:
     """A metadata record that arrived for the recording (an answer of a state or source query)."""
@@ -308,6 +379,38 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
     recorder = Recorder(config, metadata=lambda: {RECORDING_METADATA: recording_metadata(config), **monitors})
     recorder.writer(time.monotonic())
     phases = PhaseWatch()
+    me = node_id("record")
+    losses = LossWatch(me, say=lambda line: sys.stderr.write(f"gearmon record: {line}\n"))
+    next_status: dict[str, float] = {}  # gearbox -> monotonic time of its next status
+    sweep = [0.0]  # when the gearboxes' status times are looked at next
+    recorder.losses = losses
+
+    def statuses(session, state: str = "running", every: bool = False) -> None:
+        """The status of each gearbox whose time has come (or that just lost samples, or all with
+        ``every``): published to the others and written into the recording."""
+        now = time.monotonic()
+        if not (every or losses.changed or now >= sweep[0]):
+            return
+        sweep[0] = now + min(0.1, config.status_period)
+        due = [g for g in losses.streams if every or g in losses.changed or now >= next_status.get(g, 0.0)]
+        losses.changed.clear()
+        items = []
+        for gearbox in due:
+            next_status[gearbox] = now + config.status_period
+            try:
+                payload = losses.status(gearbox, state).model_dump_json().encode()
+            except ValueError:  # an id the status schema refuses: its stream is checked, not reported
+                continue
+            key = keys.status(gearbox)
+            items.append(Received(key, payload, "application/json", time.time_ns()))
+            if session is not None:
+                try:  # not to itself: its own subscriber would block on its own full inbox
+                    session.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON,
+                                allowed_destination=zenoh.Locality.REMOTE)
+                except Exception:  # noqa: BLE001 - a status that cannot go out must not stop a recording
+                    pass
+        if items:
+            recorder.write_many(items, now)
 
     def handle(items: list[Received | StateReply], session) -> None:
         """Write items in order; with a session, ask a monitor whose phase changed for its state and
@@ -321,6 +424,7 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
             start = end + 1
             if run:
                 recorder.write_many(run, now)  # type: ignore[arg-type]
+                losses.check(run)  # type: ignore[arg-type]
                 recorder.tick(now)
                 for received in run:
                     if received.key.endswith("/status"):  # only a status starts a query (PhaseWatch)
@@ -343,7 +447,7 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
         recorder.add_metadata(monitors)
         subscriber = session.declare_subscriber(config.keys, on_sample)
         # Declared once subscribed: a node that sees the token knows the recorder is listening.
-        token = session.liveliness().declare_token(keys.node_token("record", node_id("record")))
+        token = session.liveliness().declare_token(keys.node_token("record", me))
         deadline = None if config.duration is None else time.monotonic() + config.duration
         try:
             while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
@@ -351,10 +455,12 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
                     batch = [inbox.get(timeout=0.1)]
                 except queue.Empty:
                     recorder.tick(time.monotonic())
+                    statuses(session)
                     continue
                 # What else is waiting goes in the same batch: one write loop over many messages
                 # costs much less per message than one call each.
                 handle(drain(batch, BATCH), session)
+                statuses(session)
         finally:
             token.undeclare()
             closing.set()  # a callback blocked on the full inbox returns, so undeclaring cannot hang
@@ -362,6 +468,7 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
             # what arrived before the subscriber went away is kept, in order
             handle(drain([], config.inbox + 1), session=None)
             handle(list(tail), session=None)
+            statuses(session, "stopped", every=True)
             recorder.close(final_metadata=queried_metadata(session, config.state_timeout))
         return recorder
 
@@ -405,6 +512,11 @@ def configure(parser) -> None:
         "--duration", type=float, default=None, metavar="S", help="stop by itself after S seconds (default: until stopped)"
     )
     parser.add_argument(
+        "--status-period", type=float, default=None, metavar="S",
+        help=help_("status_period", "seconds between the recorder's status messages of each gearbox (samples "
+                   "received, gaps, missed samples); a loss is reported at once"),
+    )
+    parser.add_argument(
         "--inbox", type=int, default=None, metavar="N",
         help=help_("inbox", "messages waiting for the writer at most; when full, the publishers are paced (blocking "
                    "congestion control) instead of memory growing"),
@@ -414,7 +526,6 @@ def configure(parser) -> None:
 
 
 def run(args) -> int:
-    import sys
 
     from services.cli import UsageError
 
@@ -432,5 +543,9 @@ def run(args) -> int:
         raise UsageError(str(exc)) from None
 
     names = ", ".join(str(p) for p in recorder.paths)
-    sys.stderr.write(f"gearmon record: {recorder.message_count} messages, {recorder.bytes_received} bytes -> {names}\n")
+    lost = ""
+    if recorder.losses is not None and any(s.gaps for s in recorder.losses.streams.values()):
+        lost = "; samples lost: " + ", ".join(
+            f"{g} {s.missing_samples} in {s.gaps} gaps" for g, s in sorted(recorder.losses.streams.items()) if s.gaps)
+    sys.stderr.write(f"gearmon record: {recorder.message_count} messages, {recorder.bytes_received} bytes -> {names}{lost}\n")
     return 0

@@ -169,3 +169,62 @@ def test_a_recorder_with_a_tiny_inbox_records_every_sample_and_stops_cleanly_whe
     assert g2 and g2[0][0] == 0 and not holes(g2)
     print(f"inbox of 2: all {sum(n for _, n in g1)} samples of g1 recorded; SIGINT with a full-speed "
           f"publisher: exit 0 after {took * 1000:.0f} ms, {sum(n for _, n in g2)} samples of g2 recorded without a hole")
+
+
+def test_a_recorder_stalled_past_the_routers_patience_reports_exactly_what_it_lost(tmp_path):
+    # A router waits for a subscriber that does not read at most wait_before_close (zenoh's default
+    # 5 s; 1 s here), then closes that link and drops what it queued for it: the samples are gone.
+    # The recorder must say so the moment the stream resumes, with the exact hole, in one stderr
+    # line and in its status. 64 kB socket buffers (router and recorder), so that the stall is felt
+    # at once instead of hiding in the kernel's loopback buffers.
+    patience = tmp_path / "patience.json5"
+    patience.write_text("{transport: {link: {tcp: {so_sndbuf: 65536, so_rcvbuf: 65536}, "
+                        "tx: {queue: {congestion_control: {block: {wait_before_close: 1000000}}}}}}}")
+    port = free_port()
+    connect = ["--connect", f"tcp/127.0.0.1:{port}"]
+    out = tmp_path / "stalled.mcap"
+    statuses: list[NodeStatus] = []
+    with Node(["router", "--listen", f"tcp/127.0.0.1:{port}", "--zenoh-config", str(patience)], tmp_path) as router:
+        assert wait_for(lambda: "listening" in router.stderr(), 20), router.stderr()
+        with zenoh.open(client_config(port)) as session:
+            session.declare_subscriber("gearmon/g1/status", lambda s: statuses.append(
+                NodeStatus.model_validate_json(s.payload.to_bytes())))
+            recorder = Node(["record", "--out", str(out), "--keys", "gearmon/g1/**", "--state-timeout", "0",
+                             "--status-period", "0.5", "--zenoh-config", str(patience), *connect], tmp_path).start()
+            assert wait_for(lambda: any(True for _ in session.liveliness().get("gearmon/node/record/*", timeout=1.0)),
+                            30), recorder.stderr()
+            sim = Node(["sim", "--gearbox", "g1", "--speed", "8", "--duration", "60", *connect], tmp_path).start()
+            recorded = lambda: [s for s in statuses if s.role == "record"]  # noqa: E731
+            assert wait_for(lambda: recorded() and recorded()[-1].counters["samples"] > 0, 30), recorder.stderr()
+            recorder.signal(signal.SIGSTOP)
+            # Stalled until the router has given up on it: the simulator's chunks flow again.
+            sim_chunks = lambda: (s := [x for x in statuses if x.role == "sim"]) and s[-1].counters["chunks"]  # noqa: E731
+            before = sim_chunks()
+            assert wait_for(lambda: sim_chunks() > before + 2000, 60), sim.stderr()
+            recorder.signal(signal.SIGCONT)
+            resumed = time.monotonic()
+            assert wait_for(lambda: "lost" in recorder.stderr(), 30), recorder.stderr()
+            noticed = time.monotonic() - resumed
+            assert wait_for(lambda: recorded()[-1].counters["gaps"] >= 1, 10), recorded()[-1]
+            status = recorded()[-1]
+            assert sim.wait(120) == 0, sim.stderr()
+            assert recorder.stop() == 0, recorder.stderr()
+    lines = [line for line in recorder.stderr().splitlines() if " lost " in line]
+    chunks = accel_chunks(out)
+    gaps = holes(chunks)
+    assert len(gaps) == 1 and len(lines) == 1, (gaps, lines)
+    expected, got = gaps[0]
+    missing = got - expected
+    # The line and the status give the same hole as the file: gearbox, index range, samples, seconds.
+    assert f"lost {missing} samples of g1 ({missing / FS:.3f} s of signal): indices {expected}..{got - 1}" in lines[0]
+    assert (status.counters["gaps"], status.counters["missed_samples"]) == (1, missing), status
+    assert status.faults and status.faults[-1] in lines[0]
+    # The final status is in the recording too.
+    from mcap.reader import make_reader
+
+    with open(out, "rb") as f:
+        recorded_statuses = [NodeStatus.model_validate_json(m.data) for _, ch, m in make_reader(f).iter_messages(
+            topics=["gearmon/g1/status"]) if b'"record"' in m.data]
+    assert recorded_statuses[-1].state == "stopped" and recorded_statuses[-1].counters["missed_samples"] == missing
+    print(f"recorder stalled past the router's wait_before_close: {missing} samples ({missing / FS:.2f} s) lost, "
+          f"reported {noticed:.2f} s after it resumed, the same hole as in the file")
