@@ -68,11 +68,12 @@ def main(config: AlarmsConfig, stop: threading.Event | None = None, out=None) ->
     seen = 0
     skipped = SkippedPayloads()
     with open_session(config.zenoh()) as session:
-        # Visible to liveliness subscribers like every node, so its death is noticed.
-        token = session.liveliness().declare_token(keys.node_token("alarms", node_id("alarms")))
         # A channel drained by this thread, not a Python callback: zenoh's receive thread never
         # waits for the GIL, and undeclaring never waits for a callback in flight.
         sub = session.declare_subscriber(keys.alarm(config.gearbox), zenoh.handlers.FifoChannel(INBOX))
+        # Visible to liveliness subscribers like every node, so its death is noticed; declared once
+        # subscribed, so that a node that sees the token knows it listens.
+        token = session.liveliness().declare_token(keys.node_token("alarms", node_id("alarms")))
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             sample = sub.try_recv()
             if sample is None:

@@ -282,7 +282,11 @@ def run(args) -> int:
         raise UsageError(f"{args.file}: {exc}") from None
     except RecordingError as exc:
         sys.stderr.write(f"gearmon analyze: error: {exc}\n")
-        return 1
+        return 2
     summary = sys.stderr if args.json else sys.stdout
     summary.write("\n".join(summary_lines(analysis)) + "\n")
+    if analysis.truncated:  # what is readable was analysed, and the exit code says the file is damaged
+        sys.stderr.write(f"gearmon analyze: error: {args.file} is truncated ({analysis.stop_reason}); "
+                         f"analysed what is readable\n")
+        return 2
     return 0

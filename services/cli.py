@@ -34,6 +34,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# "gearmon <command>" of the command being run: how a node names itself in the lines it prints.
+program = "gearmon"
+
+
 class CliParser(argparse.ArgumentParser):
     """argparse that reports a bad argument as one clear line and exit code 2."""
 
@@ -55,7 +59,13 @@ def _top_level_help() -> str:
         "commands:",
     ]
     lines += [f"  {name:<{width}}  {summary}" for name, (_, summary) in COMMANDS.items()]
-    lines += ["", "Run `gearmon <command> --help` for the options of one command."]
+    lines += ["", "Run `gearmon <command> --help` for the options of one command.", "",
+              "exit codes (every command):",
+              "  0    done",
+              "  1    failed while running: an output that cannot be written (full disk, /dev/full), a node that stopped",
+              "  2    a bad argument, setting, config file or input file: one line on stderr names it",
+              "  130  stopped by Ctrl-C or SIGTERM",
+              "  141  stdout's reader went away (`gearmon params | head -1`)"]
     return "\n".join(lines) + "\n"
 
 
@@ -74,7 +84,11 @@ def build_parser(name: str) -> tuple[argparse.ArgumentParser, object]:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "help"):
-        sys.stdout.write(_top_level_help())
+        try:
+            sys.stdout.write(_top_level_help())
+            sys.stdout.flush()
+        except BrokenPipeError:
+            return _reader_gone()
         return 0
     if argv[0] in ("-V", "--version"):
         from services import gearmon_version
@@ -85,15 +99,33 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         sys.stderr.write(f"gearmon: error: unknown command {name!r} (see `gearmon --help`)\n")
         return 2
+    global program
+    program = f"gearmon {name}"
     parser, module = build_parser(name)
     args = parser.parse_args(argv[1:])
     try:
-        return int(module.run(args) or 0)
+        code = int(module.run(args) or 0)
+        sys.stdout.flush()  # here, so that a reader gone away is seen here (below), not at exit
+        return code
     except UsageError as exc:
         sys.stderr.write(f"gearmon {name}: error: {exc}\n")
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        return _reader_gone()
+
+
+def _reader_gone() -> int:
+    """stdout's reader went away (`gearmon params | head -1`): stop quietly, as a program killed
+    by SIGPIPE would, with its exit code 141. What is still buffered for stdout goes nowhere
+    (else Python reports the broken pipe once more when it flushes at exit)."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return 141
 
 
 if __name__ == "__main__":

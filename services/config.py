@@ -232,6 +232,11 @@ class UpConfig(BaseModel):
     record: bool = True
     view: bool = True
 
+    @field_validator("gearbox")
+    @classmethod
+    def _gearbox(cls, v: str) -> str:
+        return keys.check_gearbox_id(v)
+
     @field_validator("detector")
     @classmethod
     def _detector_loads(cls, v: Path | None) -> Path | None:
@@ -262,20 +267,57 @@ def add_config_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+# The commands that read a --config file: table name -> (module, settings model). A file's tables
+# must be among them, and a top-level key must be a setting of at least one of them.
+SECTIONS: dict[str, tuple[str, str]] = {
+    "router": ("services.config", "RouterConfig"),
+    "sim": ("services.config", "SimConfig"),
+    "monitor": ("services.config", "MonitorNodeConfig"),
+    "alarms": ("services.config", "AlarmsConfig"),
+    "up": ("services.config", "UpConfig"),
+    "record": ("services.record", "RecordConfig"),
+    "replay": ("services.replay", "ReplayConfig"),
+    "view": ("services.view", "ViewConfig"),
+}
+
+
+def _setting_of_any_node(key: str) -> bool:
+    import importlib
+
+    return any(key in getattr(importlib.import_module(module), name).model_fields for module, name in SECTIONS.values())
+
+
 def read_toml(path: str | Path, section: str, model: type[BaseModel]) -> dict:
-    """The settings of ``section`` in a TOML file: shared top-level keys plus its own table."""
+    """The settings of ``section`` in a TOML file: shared top-level keys plus its own table.
+
+    A table that names no configurable command, or a top-level key that is no node's setting, is
+    an error (a typo would otherwise be silently ignored)."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise UsageError(f"--config {path}: no such file") from None
+    except IsADirectoryError:
+        raise UsageError(f"--config {path}: is a directory, not a TOML file") from None
+    except UnicodeDecodeError:
+        raise UsageError(f"--config {path}: not a text file (not UTF-8), not TOML") from None
+    except OSError as exc:
+        raise UsageError(f"--config {path}: cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"--config {path}: not valid TOML: {exc}") from None
-    shared = {k: v for k, v in data.items() if not isinstance(v, dict) and k in model.model_fields}
-    own = data.get(section, {})
-    if not isinstance(own, dict):
-        raise UsageError(f"--config {path}: [{section}] must be a table")
-    return {**shared, **own}
+    shared = {}
+    for key, value in data.items():
+        if key in SECTIONS:
+            if not isinstance(value, dict):
+                raise UsageError(f"--config {path}: [{key}] must be a table")
+        elif key in model.model_fields or _setting_of_any_node(key):
+            if key in model.model_fields:
+                shared[key] = value
+        elif isinstance(value, dict):
+            raise UsageError(f"--config {path}: unknown table [{key}] (tables: {', '.join(f'[{s}]' for s in SECTIONS)})")
+        else:
+            raise UsageError(f"--config {path}: unknown key '{key}' (no node has such a setting)")
+    return {**shared, **data.get(section, {})}
 
 
 def load(model: type[Model], args: argparse.Namespace, section: str) -> Model:
@@ -297,7 +339,7 @@ def load(model: type[Model], args: argparse.Namespace, section: str) -> Model:
             source = f"--{top.replace('_', '-')}" if top in from_flags else (
                 f"{args.config} [{section}]" if top in from_file else "settings"
             )
-            problems.append(f"field '{field}' ({source}): {err['msg']}")
+            problems.append(f"field '{field}' ({source}): {err['msg'].removeprefix('Value error, ')}")
         raise UsageError("; ".join(problems)) from None
 
 

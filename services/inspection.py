@@ -225,9 +225,13 @@ def run(args) -> int:
         summary = summarize(args.file)
     except RecordingError as exc:
         sys.stderr.write(f"gearmon inspect: error: {exc}\n")
-        return 1
+        return 2
     if args.json:
         print(json.dumps(asdict(summary), sort_keys=True))
     else:
         sys.stdout.write(render(summary))
+    if summary.truncated:  # summarised as far as readable, and the exit code says the file is damaged
+        sys.stderr.write(f"gearmon inspect: error: {args.file} is truncated ({summary.stop_reason}); the summary "
+                         f"covers what is readable, `gearmon recover` keeps every intact chunk\n")
+        return 2
     return 0

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Callable, Literal, Sequence
 
 import zenoh
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from schemas import accel_chunk, keys
 from schemas.messages import NodeStatus
@@ -61,7 +61,7 @@ from services.recording import (
     RecordingWriter,
     kind_of,
 )
-from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
+from services.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
 
 MONITOR_METADATA_PREFIX = "gearmon.monitor_state/"
 BATCH = 512  # messages written in one go at most (the inbox holds --inbox)
@@ -80,6 +80,12 @@ class RecordConfig(NodeConfig):
     inbox: int = Field(1024, ge=1, description="messages waiting for the writer at most; a full inbox paces the publishers")
     duration: float | None = Field(None, gt=0, description="stop by itself after this many seconds")
     status_period: float = Field(1.0, gt=0, description="wall seconds between the status messages of each gearbox")
+
+    @field_validator("keys")
+    @classmethod
+    def _key_expression(cls, v: str) -> str:
+        key_expression(v)
+        return v
 
     @model_validator(mode="after")
     def _one_rotation(self) -> "RecordConfig":
@@ -383,6 +389,7 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
     losses = LossWatch(me, say=lambda line: sys.stderr.write(f"gearmon record: {line}\n"))
     next_status: dict[str, float] = {}  # gearbox -> monotonic time of its next status
     sweep = [0.0]  # when the gearboxes' status times are looked at next
+    recorded_keys = key_expression(config.keys)
     recorder.losses = losses
 
     def statuses(session, state: str = "running", every: bool = False) -> None:
@@ -402,7 +409,8 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
             except ValueError:  # an id the status schema refuses: its stream is checked, not reported
                 continue
             key = keys.status(gearbox)
-            items.append(Received(key, payload, "application/json", time.time_ns()))
+            if recorded_keys.includes(zenoh.KeyExpr(key)):  # in the file too if --keys takes statuses
+                items.append(Received(key, payload, "application/json", time.time_ns()))
             if session is not None:
                 try:  # not to itself: its own subscriber would block on its own full inbox
                     session.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON,

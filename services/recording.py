@@ -48,6 +48,11 @@ class RecordingError(Exception):
     """A recording that cannot be opened, read or written; the message is one clear line."""
 
 
+class UnreadableRecording(RecordingError):
+    """An input recording that is missing or is no MCAP file: bad input (exit code 2), where a
+    recording that cannot be written is a failure of the output (exit code 1)."""
+
+
 @dataclass(frozen=True)
 class ChannelSpec:
     """What a channel carries: its topic (the Zenoh key) and the schema of its messages."""
@@ -426,9 +431,9 @@ class RecordingReader:
             with open(self.path, "rb") as f:
                 magic = f.read(8)
         except OSError as exc:
-            raise RecordingError(f"cannot read {self.path}: {exc.strerror or exc}") from exc
+            raise UnreadableRecording(f"cannot read {self.path}: {exc.strerror or exc}") from exc
         if magic != b"\x89MCAP0\r\n":
-            raise RecordingError(f"{self.path} is not an MCAP file (bad magic bytes)")
+            raise UnreadableRecording(f"{self.path} is not an MCAP file (bad magic bytes)")
 
     def messages(self) -> Iterator[RecordedMessage]:
         schemas: dict[int, Schema] = {}

@@ -45,6 +45,7 @@ from services.recording import (
     ChannelSpec,
     RecordingError,
     RecordingWriter,
+    UnreadableRecording,
 )
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -290,18 +291,18 @@ def _resync(buf, pos: int, end: int) -> int | None:
 def recover(broken: str | Path, fixed: str | Path, compression: str = DEFAULT_COMPRESSION) -> Recovery:
     """Copy every intact message of ``broken`` into a finished recording at ``fixed``."""
     if Path(broken).resolve() == Path(fixed).resolve():
-        raise RecordingError("FIXED must be a different file from BROKEN")
+        raise UnreadableRecording("FIXED must be a different file from BROKEN")
     try:
         f = open(broken, "rb")
     except OSError as exc:
-        raise RecordingError(f"cannot read {broken}: {exc.strerror or exc}") from exc
+        raise UnreadableRecording(f"cannot read {broken}: {exc.strerror or exc}") from exc
     with f:
         if f.read(len(MAGIC)) != MAGIC:
-            raise RecordingError(f"{broken} is not an MCAP file (bad magic bytes)")
+            raise UnreadableRecording(f"{broken} is not an MCAP file (bad magic bytes)")
         try:
             buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         except (OSError, ValueError) as exc:
-            raise RecordingError(f"cannot read {broken}: {exc}") from exc
+            raise UnreadableRecording(f"cannot read {broken}: {exc}") from exc
         with buf:
             try:
                 return _rewrite(buf, fixed, compression)
@@ -376,7 +377,7 @@ def run(args) -> int:
         result = recover(args.broken, args.fixed, args.compression)
     except RecordingError as exc:
         sys.stderr.write(f"gearmon recover: error: {exc}\n")
-        return 1
+        return 2 if isinstance(exc, UnreadableRecording) else 1
     except OSError as exc:  # writing FIXED: the disk filled up or went away
         sys.stderr.write(f"gearmon recover: error: cannot write {exc.filename or args.fixed}: {exc.strerror or exc}\n")
         return 1

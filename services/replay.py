@@ -26,8 +26,8 @@ from pydantic import Field, field_validator
 
 from schemas import keys
 from services.config import NodeConfig, add_config_argument, load
-from services.recording import ACCEL_ENCODING, RecordingError, RecordingReader
-from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals, zenoh_reason
+from services.recording import ACCEL_ENCODING, RecordingError, RecordingReader, UnreadableRecording
+from services.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
 from services.sim import Pacer
 
 ZENOH_ENCODING = {
@@ -53,10 +53,7 @@ class KeyFilter:
     """Which recorded topics to replay: those a given key expression includes (all if none)."""
 
     def __init__(self, patterns: list[str]):
-        try:
-            self._patterns = [zenoh.KeyExpr(p) for p in patterns]
-        except zenoh.ZError as exc:
-            raise ValueError(f"--keys: not a key expression: {zenoh_reason(exc)}") from None
+        self._patterns = [key_expression(p, "--keys") for p in patterns]
         self._cache: dict[str, bool] = {}
 
     def __call__(self, topic: str) -> bool:
@@ -148,7 +145,7 @@ def run(args) -> int:
         counters = main(config, stop)
     except RecordingError as exc:
         sys.stderr.write(f"gearmon replay: error: {exc}\n")
-        return 1
+        return 2 if isinstance(exc, UnreadableRecording) else 1
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     print(f"gearmon replay: published {counters['published']} messages in {counters['passes']} pass(es), "

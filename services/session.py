@@ -15,6 +15,7 @@ import json
 import os
 import re
 import signal
+import sys
 import threading
 import time
 import uuid
@@ -42,6 +43,59 @@ def _insert(config: zenoh.Config, key: str, value, flag: str) -> None:
         config.insert_json5(key, json.dumps(value))
     except zenoh.ZError as exc:
         raise ValueError(f"{flag} {' '.join(value)}: {zenoh_reason(exc)}") from None
+
+
+# The link protocols zenoh 1.10 knows; those with a HOST:PORT address are checked further.
+PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "unixpipe", "serial", "vsock")
+_HOST_PORT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+_TLS_FILES = ("root_ca_certificate", "listen_certificate", "listen_private_key", "connect_certificate",
+              "connect_private_key")
+
+
+def check_endpoint(endpoint: str, flag: str, listen: bool = False) -> str:
+    """``endpoint`` if it is one zenoh can use (PROTO/ADDRESS, a known protocol, a port 0-65535 for
+    the IP protocols; 0 only to listen on); else ValueError naming it. zenoh itself accepts any
+    such string and then retries it for ever, silently."""
+    address = str(endpoint).split("?", 1)[0].split("#", 1)[0]
+    proto, sep, where = address.partition("/")
+    if not sep or not where:
+        raise ValueError(f"{flag} {endpoint}: not an endpoint (PROTO/ADDRESS, e.g. tcp/127.0.0.1:7447)")
+    if proto not in PROTOCOLS:
+        raise ValueError(f"{flag} {endpoint}: unknown protocol {proto!r} (one of {', '.join(PROTOCOLS)})")
+    if proto in _HOST_PORT_PROTOCOLS:
+        host, colon, port = where.rpartition(":")
+        if not colon or not host or not port.isdigit() or not (0 if listen else 1) <= int(port) <= 65535:
+            raise ValueError(f"{flag} {endpoint}: the address must be HOST:PORT with a port {0 if listen else 1}-65535")
+    return endpoint
+
+
+def key_expression(text: str, flag: str | None = None) -> zenoh.KeyExpr:
+    """``text`` as a zenoh key expression; ValueError with zenoh's reason (and ``flag``) if it is none."""
+    try:
+        return zenoh.KeyExpr(text)
+    except zenoh.ZError as exc:
+        what = f"{flag} {text!r}" if flag else repr(text)
+        raise ValueError(f"{what} is not a key expression: {zenoh_reason(exc)}") from None
+
+
+def _endpoints(config: zenoh.Config, which: str, mode: str) -> list[str]:
+    """The endpoints a config lists under ``which`` ('connect' or 'listen') for ``mode``."""
+    value = json.loads(config.get_json(f"{which}/endpoints"))
+    if isinstance(value, dict):
+        value = value.get(mode) or []
+    return [str(v) for v in value or []]
+
+
+def _check_tls_files(config: zenoh.Config, mode: str, where: str) -> None:
+    """Every certificate and key file a TLS (or QUIC) config names must exist: zenoh would retry a
+    link it cannot set up for ever, without a word."""
+    endpoints = _endpoints(config, "connect", mode) + _endpoints(config, "listen", mode)
+    if not any(e.startswith(("tls/", "quic/")) for e in endpoints):
+        return
+    for name in _TLS_FILES:
+        path = json.loads(config.get_json(f"transport/link/tls/{name}"))
+        if isinstance(path, str) and not Path(path).is_file():
+            raise ValueError(f"{where}: transport/link/tls/{name} {path}: no such file")
 
 
 def zenoh_config(
@@ -73,9 +127,15 @@ def zenoh_config(
         config = zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     if connect:
-        _insert(config, "connect/endpoints", list(connect), "--connect")
+        _insert(config, "connect/endpoints", [check_endpoint(e, "--connect") for e in connect], "--connect")
     if listen:
-        _insert(config, "listen/endpoints", list(listen), "--listen")
+        _insert(config, "listen/endpoints", [check_endpoint(e, "--listen", listen=True) for e in listen], "--listen")
+    where = f"--zenoh-config {zenoh_config_file}" if zenoh_config_file is not None else "--connect/--listen"
+    for which in ("connect", "listen"):
+        for endpoint in _endpoints(config, which, mode):
+            check_endpoint(endpoint, f"--{which}" if zenoh_config_file is None else f"{where}: {which} endpoint",
+                           listen=which == "listen")
+    _check_tls_files(config, mode, where)
     if mode != "router" and json.loads(config.get_json("connect/timeout_ms")) is None:
         # Wait for the router instead of failing: nodes may start before it (compose, systemd), and
         # zenoh clients then also reconnect by themselves when it restarts.
@@ -103,13 +163,30 @@ def drain(session: zenoh.Session, timeout: float = 5.0) -> bool:
     return time.monotonic() < t_end
 
 
+# A node still waiting for its router says so after this many seconds, then again every WAITING_EVERY_S.
+WAITING_FIRST_S = 2.0
+WAITING_EVERY_S = 10.0
+
+
+def _say_waiting(config: zenoh.Config, waited: float) -> None:
+    from services import cli
+
+    mode = json.loads(config.get_json("mode"))
+    where = ", ".join(_endpoints(config, "connect", mode)) or "(no connect endpoint: scouting)"
+    sys.stderr.write(f"{cli.program}: waiting for the router at {where}: not connected after {waited:.0f} s "
+                     f"(still trying; check that it runs and the address, certificates and access rules)\n")
+    sys.stderr.flush()
+
+
 def _open(config: zenoh.Config) -> zenoh.Session:
     """zenoh.open, but a SIGINT or SIGTERM while it waits for the router stops the node.
 
     A client waits for its router without limit (connect timeout -1) inside zenoh.open, where
     Python signal handlers cannot run: Ctrl-C or `docker stop` would go unheard until the router
     appeared. So in the main thread the open runs on a helper thread while the main thread waits,
-    with a handler that turns either signal into KeyboardInterrupt (the CLI exits 130).
+    with a handler that turns either signal into KeyboardInterrupt (the CLI exits 130); and while
+    it waits, the node says so on stderr (after WAITING_FIRST_S, then every WAITING_EVERY_S), so
+    that a wrong address or a refused certificate is not a silent hang.
     """
     if threading.current_thread() is not threading.main_thread():
         return zenoh.open(config)
@@ -124,10 +201,15 @@ def _open(config: zenoh.Config) -> zenoh.Session:
     opener = threading.Thread(target=opening, name="zenoh-open", daemon=True)
     signals: list[int] = []
     previous = {s: signal.signal(s, lambda signum, frame: signals.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    started = time.monotonic()
+    next_word = started + WAITING_FIRST_S
     try:
         opener.start()
         while opener.is_alive() and not signals:
             opener.join(0.1)
+            if opener.is_alive() and time.monotonic() >= next_word:
+                next_word += WAITING_EVERY_S
+                _say_waiting(config, time.monotonic() - started)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

@@ -23,6 +23,7 @@ import threading
 import time
 from pathlib import Path
 
+from schemas import keys
 from services.config import UpConfig, default_help
 
 
@@ -40,17 +41,41 @@ def _terminate_with_parent() -> None:
 
 
 class NodeProcess:
-    """One gearmon node as a subprocess (`python -m services.cli <command> ...`), stopped with SIGINT."""
+    """One gearmon node as a subprocess (`python -m services.cli <command> ...`), stopped with SIGINT.
 
-    def __init__(self, command: str, *args: str, stdout=None, stderr=None, env=None):
+    With a ``log`` (a binary file), the node's stderr is copied into it line by line and its last
+    line kept (:attr:`last_line`), so that `up` can say why a node stopped."""
+
+    def __init__(self, command: str, *args: str, stdout=None, stderr=None, env=None, log=None):
         self.command = command
         self.argv = [sys.executable, "-m", "services.cli", command, *map(str, args)]
+        self.last_line = ""
         self.proc = subprocess.Popen(
-            self.argv, stdout=stdout, stderr=stderr, env=env,
+            self.argv, stdout=stdout, stderr=subprocess.PIPE if log is not None else stderr, env=env,
             # Own process group: a Ctrl-C in the terminal reaches `up`, which then stops each node in order.
             start_new_session=True,
             preexec_fn=_terminate_with_parent,
         )
+        self._copier = None
+        if log is not None:
+            self._copier = threading.Thread(target=self._copy, args=(log,), name=f"{command}-stderr", daemon=True)
+            self._copier.start()
+
+    _log_lock = threading.Lock()  # the nodes share one log file
+
+    def _copy(self, log) -> None:
+        for line in self.proc.stderr:
+            with self._log_lock:
+                log.write(line)
+                log.flush()
+            if line.strip():
+                self.last_line = line.decode(errors="replace").strip()
+
+    def why(self) -> str:
+        """The exit code and the last line the node wrote to stderr (once it has exited)."""
+        if self._copier is not None:
+            self._copier.join(2.0)
+        return f"exited with code {self.proc.returncode}" + (f": {self.last_line}" if self.last_line else "")
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -71,6 +96,26 @@ class NodeProcess:
 
     def wait(self, timeout: float | None = None) -> int:
         return self.proc.wait(timeout)
+
+
+def wait_for_nodes(endpoint: str, roles: list[str], nodes: list[NodeProcess], timeout: float = 60.0) -> list[str]:
+    """Wait until a node of each role shows its liveliness token on the router at ``endpoint``
+    (every node declares it once its subscribers are declared: a token seen is a node listening).
+    Returns the roles still missing when ``timeout`` passed or one of ``nodes`` exited."""
+    from services.session import open_session, zenoh_config
+
+    missing = list(roles)
+    deadline = time.monotonic() + timeout
+    with open_session(zenoh_config(connect=[endpoint]), drain_timeout=0) as session:
+        while missing and time.monotonic() < deadline and all(n.alive() for n in nodes):
+            for reply in session.liveliness().get(keys.node_token("*", "*"), timeout=1.0):
+                if reply.ok is not None:
+                    role = str(reply.ok.key_expr).split("/")[2]
+                    if role in missing:
+                        missing.remove(role)
+            if missing:
+                time.sleep(0.05)
+    return missing
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -146,6 +191,14 @@ def _alarm_line(text: str) -> str:
         return text
 
 
+class NodeFailed(Exception):
+    """A node of `up` exited before it was asked to."""
+
+    def __init__(self, node: NodeProcess):
+        super().__init__(node.command)
+        self.node = node
+
+
 def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int:
     stop = stop or threading.Event()
     out = out or sys.stdout
@@ -155,6 +208,7 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int
     host, port = tcp_host_port(config.listen)
     speed = "max" if math.isinf(config.speed) else f"{config.speed:g}"
     log = open(config.out / "nodes.log", "ab")
+    logged = {"stdout": log, "log": log}
     nodes: list[NodeProcess] = []
     outputs = [f"node logs: {config.out / 'nodes.log'}", f"baseline and chart state: {state_dir}"]
 
@@ -163,30 +217,36 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int
 
     failed = None
     try:
-        router = NodeProcess("router", "--listen", config.listen, stdout=log, stderr=log)
+        router = NodeProcess("router", "--listen", config.listen, **logged)
         nodes.append(router)
         wait_for_port(host, port, process=router)
         say(f"router on {config.listen}")
-        alarms = NodeProcess("alarms", "--gearbox", config.gearbox, *connect, stdout=subprocess.PIPE, stderr=log)
+        alarms = NodeProcess("alarms", "--gearbox", config.gearbox, *connect, stdout=subprocess.PIPE, log=log)
         nodes.append(alarms)
         nodes.append(NodeProcess(
             "monitor", "--gearbox", config.gearbox, "--learn", config.learn_windows, "--state-dir", state_dir,
             *(("--detector", config.detector) if config.detector is not None else ()),
-            *connect, stdout=log, stderr=log,
+            *connect, **logged,
         ))
         if config.record and _available("services.record"):
             recording = config.out / "gearmon.mcap"
-            nodes.append(NodeProcess("record", "--out", recording, *connect, stdout=log, stderr=log))
+            nodes.append(NodeProcess("record", "--out", recording, *connect, **logged))
             outputs.append(f"recording: {recording} (gearmon inspect {recording})")
         if config.view and _available("services.view"):
             rrd = config.out / "gearmon.rrd"
-            nodes.append(NodeProcess("view", "--save", rrd, *connect, stdout=log, stderr=log))
+            nodes.append(NodeProcess("view", "--save", rrd, *connect, **logged))
             outputs.append(f"viewer file: {rrd} (rerun {rrd})")
-        # Let the subscribers declare themselves before the first sample is published.
-        time.sleep(1.0)
+        # Every subscriber listening before the first sample is published (the monitor learns its
+        # baseline on the first windows: missing them would learn it on later, perhaps cracked, data).
+        missing = wait_for_nodes(config.listen, [n.command for n in nodes if n.command != "router"], nodes)
+        dead = [n for n in nodes if not n.alive()]
+        if dead:
+            raise NodeFailed(dead[0])
+        if missing:
+            say(f"still waiting for {', '.join(missing)} to listen; starting the simulator anyway")
         sim = NodeProcess(
             "sim", "--gearbox", config.gearbox, "--crack", config.crack, "--onset", config.onset,
-            "--speed", speed, *connect, stdout=log, stderr=log,
+            "--speed", speed, *connect, **logged,
         )
         nodes.append(sim)
         say(f"gearbox {config.gearbox}: healthy, then a {config.crack:.0%} crack at {config.onset:g} s "
@@ -210,10 +270,11 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             dead = [n for n in nodes if not n.alive()]
             if dead:
-                failed = dead[0]
-                say(f"`gearmon {failed.command}` exited with code {failed.proc.returncode}; stopping")
-                break
+                raise NodeFailed(dead[0])
             stop.wait(0.2)
+    except NodeFailed as exc:
+        failed = exc.node
+        say(f"`gearmon {failed.command}` {failed.why()}; stopping")
     finally:
         # Producer first, then the monitor (its last status and state), then the observers
         # together (they see everything before them), the router last.
@@ -225,7 +286,9 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int
                 node.stop()
         log.close()
     say("stopped. Outputs:\n  " + "\n  ".join(outputs))
-    return 0 if failed is None else 1
+    if failed is None:
+        return 0
+    return 2 if failed.proc.returncode == 2 else 1  # a node that refused its settings is a usage error
 
 
 def run(args) -> int:
@@ -249,4 +312,12 @@ def run(args) -> int:
             probe.bind((host, port))
         except OSError as exc:
             raise UsageError(f"--listen {config.listen}: {exc.strerror}") from None
+    if config.out.exists() and not config.out.is_dir():
+        sys.stderr.write(f"gearmon up: error: cannot write to --out {config.out}: it is a file, not a folder\n")
+        return 1
+    try:
+        config.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        sys.stderr.write(f"gearmon up: error: cannot write to --out {config.out}: {exc.strerror or exc}\n")
+        return 1
     return main(config, stop_event_on_signals())

@@ -621,7 +621,10 @@ class Sinks:
             self.description.append(f"file {config.save}")
         if not sinks:
             raise ValueError("no sink: give one of --spawn, --serve-web, --connect URL, or --save FILE.rrd")
-        recording.set_sinks(*sinks)
+        try:
+            recording.set_sinks(*sinks)
+        except RuntimeError as exc:  # rerun writes the first messages at once: /dev/full, a full disk
+            raise SinkError(f"cannot write to {'; '.join(self.description)}: {exc}") from None
 
     def _start_native_viewer(self) -> None:
         """A native viewer on 127.0.0.1 (rr.spawn's would listen on every interface); one already
@@ -933,6 +936,10 @@ def config_from_args(args: argparse.Namespace) -> ViewConfig:
     return load(ViewConfig, ns, "view")
 
 
+class SinkError(Exception):
+    """A viewer sink that cannot be written (exit code 1, like any output that cannot be written)."""
+
+
 def run(args: argparse.Namespace) -> int:
     from services.cli import UsageError
 
@@ -956,6 +963,9 @@ def run(args: argparse.Namespace) -> int:
             result = main(config, stop=stop)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    except SinkError as exc:
+        sys.stderr.write(f"gearmon view: error: {exc}\n")
+        return 1
     counts = ", ".join(f"{k} {v}" for k, v in sorted(result.logged.items())) or "nothing"
     for topic, reason in sorted(result.last_rejection.items()):
         sys.stderr.write(f"gearmon view: rejected {result.rejected[topic]} {topic} payload(s), the last: {reason}\n")

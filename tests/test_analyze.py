@@ -175,8 +175,8 @@ def test_analyze_bad_input_is_one_clear_line(tmp_path, recorded, capsys):
     garbage = tmp_path / "garbage.mcap"
     garbage.write_bytes(b"not an mcap file at all")
     for argv, code in [
-        ([str(tmp_path / "missing.mcap")], 1),
-        ([str(garbage)], 1),
+        ([str(tmp_path / "missing.mcap")], 2),
+        ([str(garbage)], 2),
         ([str(recorded["file"]), "--baseline", str(garbage)], 2),
         ([str(recorded["file"]), "--baseline", str(tmp_path / "missing.json")], 2),
         ([str(recorded["file"]), "--features", "nonsense"], 2),
@@ -204,9 +204,11 @@ def test_a_truncated_recording_is_analyzed_as_far_as_it_is_readable(tmp_path, re
     data = chunked.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) // 2])
-    assert main(["analyze", str(cut), "--baseline", str(recorded["baseline"])]) == 0
-    out = capsys.readouterr().out
-    assert "truncated" in out
+    # Analysed as far as readable, and the exit code and one stderr line say the file is damaged.
+    assert main(["analyze", str(cut), "--baseline", str(recorded["baseline"])]) == 2
+    captured = capsys.readouterr()
+    assert "truncated" in captured.out
+    assert captured.err.count("\n") == 1 and "cut.mcap is truncated" in captured.err
     whole = analyze(recorded["file"]).gearboxes[GEARBOX].samples
     assert 0 < analyze(cut).gearboxes[GEARBOX].samples < whole
 

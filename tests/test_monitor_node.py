@@ -60,7 +60,12 @@ def test_alarms_go_out_at_once_and_features_at_the_end_of_the_turn(net):
     # Four times the healthy STD: every chart of the first phase II window is out of control.
     faulty = rng.normal(0.0, 0.312, WINDOW).astype(np.float32)
     monitor.stream("g1")
-    time.sleep(0.5)  # the observer's subscribers reach the monitor's publishers (declared by stream())
+    # The observer's subscribers have reached the monitor's publishers (declared by stream()).
+    matched = lambda: all(monitor.publisher(k).matching_status.matching for k in (keys.alarm("g1"), keys.feature("g1")))  # noqa: E731
+    deadline = time.monotonic() + 30
+    while not matched() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert matched()
     monitor.take(chunks("g1", healthy), time.monotonic())
     monitor.send()
     assert [f["window_index"] for f in wait_for(features, LEARN)] == list(range(LEARN))

@@ -50,8 +50,11 @@ def test_truncated_file_says_so(tmp_path, capsys):
     write(path, [0, 100])
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(path.read_bytes()[:-40])
-    assert main(["inspect", str(cut), "--json"]) == 0
-    doc = json.loads(capsys.readouterr().out)
+    # Summarised as far as readable; exit 2 and one stderr line: the file is damaged.
+    assert main(["inspect", str(cut), "--json"]) == 2
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
     assert doc["truncated"] and doc["messages"] == 2
-    assert main(["inspect", str(tmp_path / "nope.mcap")]) == 1
+    assert captured.err.count("\n") == 1 and "cut.mcap is truncated" in captured.err
+    assert main(["inspect", str(tmp_path / "nope.mcap")]) == 2
     assert capsys.readouterr().err.count("\n") == 1

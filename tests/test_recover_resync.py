@@ -255,7 +255,7 @@ def test_a_fixed_file_that_cannot_be_written_is_one_line_and_none_is_left(tmp_pa
     assert main(["recover", str(path), "/dev/full"]) == 1
     err = capsys.readouterr().err
     assert err == "gearmon recover: error: cannot write /dev/full: No space left on device\n"
-    assert main(["recover", str(tmp_path / "missing.mcap"), str(tmp_path / "fixed.mcap")]) == 1
+    assert main(["recover", str(tmp_path / "missing.mcap"), str(tmp_path / "fixed.mcap")]) == 2  # bad input
     assert "cannot read" in capsys.readouterr().err and not (tmp_path / "fixed.mcap").exists()
 
 

@@ -121,8 +121,8 @@ def test_bad_file_is_one_clear_line(tmp_path, capsys):
 
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"\x00" * 100)
-    assert main(["replay", str(bad), "--connect", f"tcp/127.0.0.1:{free_port()}"]) == 1
+    assert main(["replay", str(bad), "--connect", f"tcp/127.0.0.1:{free_port()}"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not an MCAP file" in err
-    assert main(["replay", str(tmp_path / "missing.mcap")]) == 1
+    assert main(["replay", str(tmp_path / "missing.mcap")]) == 2
     assert "cannot read" in capsys.readouterr().err
