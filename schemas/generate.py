@@ -42,10 +42,60 @@ def _extra_models() -> dict[str, type]:
     return {"baseline": Baseline, "detector": DetectorPreset}
 
 
+def _feature_properties() -> dict[str, dict]:
+    """The scalar features a monitor may publish, each a field of ``FeatureSample.values``, so that
+    a plotting tool offers ``values.std`` and the like (the per-tooth families, ``<family>.<tooth>``,
+    stay under additionalProperties: their names are not plain field names)."""
+    try:
+        from diagnostics.features import FEATURES
+        from diagnostics.indicators import GEAR_INDICATORS
+    except ImportError:
+        return {}
+    return {
+        name: {"type": "number", "description": ((function.__doc__ or name).strip().splitlines() or [name])[0]}
+        for name, function in {**FEATURES, **GEAR_INDICATORS}.items()
+    }
+
+
+def one_type_per_field(schema: dict) -> dict:
+    """Rewrite a message's schema, in place, so that every field has one JSON type.
+
+    pydantic writes a field that may be None as ``anyOf [T, {"type": "null"}]``; the messages leave
+    such a field out when it is None (schemas.messages.Message.model_dump_json), so it becomes T and
+    is no longer required. An object without ``properties`` gets an empty one (older schema parsers
+    iterate it unconditionally). The JSON stays valid against the schema, and a parser that maps each
+    field to one type (Foxglove's and Lichtblick's, docs/ecosystem.md) takes every field."""
+    if schema.get("type") != "object":
+        return schema
+    properties = schema.setdefault("properties", {})
+    required = schema.get("required", [])
+    for name, field in properties.items():
+        alternatives = field.get("anyOf")
+        if isinstance(alternatives, list) and {"type": "null"} in alternatives:
+            rest = [a for a in alternatives if a != {"type": "null"}]
+            if len(rest) == 1:
+                del field["anyOf"]
+                field.update(rest[0])
+                if "default" in field and field["default"] is None:
+                    del field["default"]
+                if name in required:
+                    required.remove(name)
+        one_type_per_field(field)
+        if field.get("type") == "array" and isinstance(field.get("items"), dict):
+            one_type_per_field(field["items"])
+    if "required" in schema and not required:
+        del schema["required"]
+    return schema
+
+
 def schemas() -> dict[str, dict]:
     out = {}
     for name, model in {**MESSAGES, **_extra_models()}.items():
         schema = {"$schema": DIALECT, **model.model_json_schema(mode="serialization")}
+        if name == "feature_sample":
+            schema["properties"]["values"]["properties"] = _feature_properties()
+        if name in MESSAGES:
+            one_type_per_field(schema)
         if name in KEYS:
             schema["x-gearmon-key"] = KEYS[name]
         if name == "accel_chunk":

@@ -3,6 +3,11 @@
 Low-rate messages travel as JSON (``model.model_dump_json()``); the acceleration chunk travels in the
 binary layout of :mod:`schemas.accel_chunk` and this module holds its decoded form. Every message
 carries ``schema_version``; a reader rejects a version it does not know rather than guess.
+
+A field that may be null is left out of the JSON when it is (``model_dump_json`` here drops it, and
+a non-finite feature value too): absent means null, and the schema gives every field one JSON type,
+which is what the plotting tools' schema parsers accept (docs/ecosystem.md). Readers of 0.1.0, which
+wrote ``null``, read both: every such field defaults to None.
 The JSON Schema files in ``schemas/json/`` are generated from these models (``python -m
 schemas.generate``) and a test fails when they drift.
 """
@@ -11,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_serializer, field_validator
 
 SCHEMA_VERSION = 1
 
@@ -32,6 +37,11 @@ class Message(BaseModel):
     schema_version: Literal[1] = Field(
         SCHEMA_VERSION, description="Version of this message's schema; readers reject unknown versions."
     )
+
+    def model_dump_json(self, **kwargs) -> str:
+        """The message as it travels: a field that is None is left out (absent means null)."""
+        kwargs.setdefault("exclude_none", True)
+        return super().model_dump_json(**kwargs)
 
 
 class AccelChunk(Message):
@@ -77,8 +87,12 @@ class FeatureSample(Message):
         ..., description="'learning': phase I (baseline being estimated); 'monitoring': phase II."
     )
     values: dict[str, float | None] = Field(
-        ..., description="Feature name -> value (null when not finite)."
+        ..., description="Feature name -> value; a value that is not finite is left out."
     )
+
+    @field_serializer("values")
+    def _finite_values(self, values: dict[str, float | None]) -> dict[str, float]:
+        return {name: value for name, value in values.items() if value is not None}
 
 
 class ChartPoint(Message):
@@ -94,10 +108,22 @@ class ChartPoint(Message):
     statistic: float = Field(..., description="The charted statistic (x itself for X-bar, z for EWMA, S+/S- for CUSUM).")
     cl: float = Field(..., description="Centre line.")
     ucl: float = Field(..., description="Upper control limit.")
-    lcl: float | None = Field(..., description="Lower control limit (null for an upper one-sided chart).")
+    lcl: float | None = Field(None, description="Lower control limit (absent for an upper one-sided chart).")
     out_of_control: bool
-    direction: Direction | None = Field(None, description="Side of the limits the statistic is on when out of control.")
-    extra: dict[str, Any] = Field(default_factory=dict, description="Chart-specific extras (e.g. CUSUM S+ and S-).")
+    direction: Direction | None = Field(
+        None, description="Side of the limits the statistic is on when out of control (absent when in control)."
+    )
+    extra: dict[str, Any] = Field(
+        default_factory=dict, description="Chart-specific extras (e.g. CUSUM S+ and S-).",
+        json_schema_extra={"properties": {
+            "c_plus": {"type": "number", "description": "CUSUM: the upper sum S+."},
+            "c_minus": {"type": "number", "description": "CUSUM: the lower sum S-."},
+            "n_plus": {"type": "integer", "minimum": 0, "description": "CUSUM: windows since S+ left 0."},
+            "n_minus": {"type": "integer", "minimum": 0, "description": "CUSUM: windows since S- left 0."},
+            "rules": {"type": "array", "items": {"type": "string"},
+                      "description": "Shewhart: the run rules that fired at this point."},
+        }},
+    )
 
 
 class Alarm(Message):
@@ -112,7 +138,7 @@ class Alarm(Message):
     statistic: float
     cl: float
     ucl: float
-    lcl: float | None = Field(..., description="Lower control limit (null for an upper one-sided chart).")
+    lcl: float | None = Field(None, description="Lower control limit (absent for an upper one-sided chart).")
     direction: Direction = Field(
         ..., description="Side of the centre line the statistic is on (for a rule without a side: statistic vs cl)."
     )
@@ -120,6 +146,26 @@ class Alarm(Message):
     severity: Severity = Field(
         ..., description="'alarm' for a raised machine alarm, 'warning' for a cleared one (back in control)."
     )
+
+
+# The counters the nodes publish in their status (a node may add others): named in the schema so
+# that a plotting tool offers them as fields.
+NODE_COUNTERS = {
+    "chunks": "acceleration chunks produced (sim) or accepted (monitor)",
+    "samples": "samples produced or accepted",
+    "tach_pulses": "sim: tach pulses published",
+    "late_chunks": "sim: chunks published later than their pace",
+    "windows": "monitor: windows evaluated",
+    "alarms": "monitor: alarms raised",
+    "rejected": "monitor: messages rejected as malformed",
+    "gaps": "monitor: jumps in the sample index",
+    "missed_samples": "monitor: samples missing in those jumps",
+    "stale": "monitor: times the stream fell silent",
+    "restarts": "monitor: times the stream started again from index 0",
+    "tach": "monitor: tach messages accepted",
+    "silences": "monitor: silences of a source that said it stopped",
+    "errors": "monitor: errors while handling a message",
+}
 
 
 class NodeStatus(Message):
@@ -136,8 +182,11 @@ class NodeStatus(Message):
     counters: dict[str, int] = Field(
         default_factory=dict,
         description="Monotonic counters, e.g. chunks, samples, windows, alarms, rejected, gaps, missed_samples.",
+        json_schema_extra={"properties": {
+            name: {"type": "integer", "minimum": 0, "description": text} for name, text in NODE_COUNTERS.items()
+        }},
     )
-    last_index: int | None = Field(None, description="Last sample index seen or produced.")
+    last_index: int | None = Field(None, description="Last sample index seen or produced (absent before the first).")
     wall_time_s: float = Field(..., description="Unix time (s) when the status was published.")
 
 
@@ -169,8 +218,8 @@ class Source(Message):
     gearmon_version: str = Field(..., description="Version of the gearmon package that produced the data.")
     sample_rate: float = Field(..., gt=0, description="Samples per second (Hz) of the accel stream.")
     chunk: int = Field(..., ge=1, description="Samples per published accel chunk.")
-    speed: float | None = Field(..., gt=0, description="Multiple of real time it publishes at; null: as fast as it can.")
-    duration_s: float | None = Field(..., description="Sensor seconds it publishes before it stops; null: until stopped.")
+    speed: float | None = Field(None, gt=0, description="Multiple of real time it publishes at; absent: as fast as it can.")
+    duration_s: float | None = Field(None, description="Sensor seconds it publishes before it stops; absent: until stopped.")
     dof: str = Field(..., description="The measured degree of freedom of the model, e.g. 'y1'.")
     crack: float = Field(..., ge=0, lt=1, description="Crack level after the onset, as a fraction (0.10 = 10 %).")
     onset_s: float = Field(..., ge=0, description="Sensor time (s) from which the crack is present.")

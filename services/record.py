@@ -189,7 +189,7 @@ def recording_metadata(config: RecordConfig) -> dict[str, str]:
         "flush_interval_s": str(config.flush_interval),
         "started_unix_s": f"{time.time():.6f}",
         "log_time": "receive time, ns since the Unix epoch",
-        "publish_time": "sensor time, ns since the stream start (status: wall time)",
+        "publish_time": "sensor time, ns since the stream start (status: receive time)",
     }
 
 

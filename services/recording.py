@@ -2,8 +2,12 @@
 that survives a truncated file.
 
 A recording has one channel per Zenoh key. Each channel carries the schema of its message kind
-(``jsonschema`` for the JSON messages, the documented binary layout for acceleration chunks), log
-time is the time the message was received and publish time is its sensor time. Chunks are closed
+(``jsonschema`` for the JSON messages; for the acceleration, the chunk as a protobuf message with
+its FileDescriptorSet, :mod:`schemas.accel_protobuf`, where 0.1.0 stored the binary wire layout as
+it came), log time is the time the message was received and publish time is its sensor time (for
+status messages, which come from several nodes' clocks, the receive time: one timebase a topic).
+Readers get every message in its wire form (:attr:`RecordedMessage.data`), whichever release wrote
+the file. Chunks are closed
 on size and on a time bound, so a recorder killed with SIGKILL loses at most the last
 ``flush_interval`` seconds: every completed chunk is readable with the streaming reader
 (:class:`RecordingReader`), and `gearmon recover` rewrites such a file into an indexed one.
@@ -12,11 +16,12 @@ on size and on a time bound, so a recorder killed with SIGKILL loses at most the
 from __future__ import annotations
 
 import json
+import re
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from functools import lru_cache
-from typing import IO, Callable, Iterator, NamedTuple, Sequence
+from typing import IO, Callable, Iterator, NamedTuple, Optional, Sequence
 
 import msgspec
 from mcap.data_stream import RecordBuilder
@@ -27,7 +32,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 import schemas
-from schemas import accel_chunk, keys
+from schemas import accel_chunk, accel_protobuf, keys
 
 # Measured in bench/record.py (docs/benchmarks.md, ## recording): float32 acceleration barely
 # compresses (zstd ~1.09x, lz4 1.00x) while compression costs most of the write throughput.
@@ -44,6 +49,18 @@ PROFILE = "gearmon"
 RECORDING_METADATA = "gearmon.recording"
 
 
+# The n-th metadata record of one name in a file is named name#n (n >= 2): MCAP readers that merge
+# records by name (Rerun's) see each once. '#' is in no gearbox id and no record name of gearmon.
+REPEAT_MARK = "#"
+_REPEAT = re.compile(r"#[0-9]+$")
+
+
+def metadata_base_name(name: str) -> str:
+    """The name a metadata record was added under: ``gearmon.monitor_state/gb1#3`` ->
+    ``gearmon.monitor_state/gb1`` (0.1.0 repeated names as they were; they come back unchanged)."""
+    return _REPEAT.sub("", name)
+
+
 class RecordingError(Exception):
     """A recording that cannot be opened, read or written; the message is one clear line."""
 
@@ -55,19 +72,28 @@ class UnreadableRecording(RecordingError):
 
 @dataclass(frozen=True)
 class ChannelSpec:
-    """What a channel carries: its topic (the Zenoh key) and the schema of its messages."""
+    """What a channel carries: its topic (the Zenoh key) and the schema of its messages.
+
+    ``from_wire`` (set by :func:`channel_spec_for`) turns a payload as received into the form the
+    file stores; ``to_wire`` (set when read from a file) turns a stored message back. None: the
+    same bytes."""
 
     topic: str
     message_encoding: str
     schema_name: str
     schema_encoding: str
     schema_data: bytes
+    from_wire: Optional[Callable[[bytes], bytes]] = field(default=None, compare=False, repr=False)
+    to_wire: Optional[Callable[[bytes], bytes]] = field(default=None, compare=False, repr=False)
 
     @classmethod
     def from_records(cls, channel: Channel, schema: Schema | None) -> "ChannelSpec":
         if schema is None:
             return cls(channel.topic, channel.message_encoding, "", "", b"")
-        return cls(channel.topic, channel.message_encoding, schema.name, schema.encoding, schema.data)
+        to_wire = None
+        if (channel.message_encoding, schema.encoding, schema.name) == ACCEL_PROTOBUF:
+            to_wire = _accel_to_wire
+        return cls(channel.topic, channel.message_encoding, schema.name, schema.encoding, schema.data, to_wire=to_wire)
 
 
 # A Message record: opcode, record length, channel id, sequence, log time, publish time, then the data.
@@ -250,8 +276,10 @@ class RecordingWriter:
         self.bytes_written = self._stream.tell()  # handed to the file so far (not the open chunk)
         self._schemas: dict[tuple[str, str, bytes], int] = {}
         self._channels: dict[str, int] = {}
-        # key -> (channel id, append to its entries in the open chunk, SENSOR_SECONDS of its kind)
-        self._lanes: dict[str, tuple[int, Callable[[int], None], Callable[[bytes], float | None] | None]] = {}
+        # key -> (channel id, append to its entries in the open chunk, SENSOR_SECONDS of its kind,
+        # the spec's from_wire)
+        self._lanes: dict[str, tuple] = {}
+        self._metadata_names: dict[str, int] = {}
         self._last_flush: float | None = None
         self._flush_due = float("-inf")  # tick() does nothing before this monotonic time
         self._flushed_messages = 0
@@ -296,8 +324,11 @@ class RecordingWriter:
     def write(
         self, spec: ChannelSpec, data: bytes, *, log_time: int, publish_time: int, sequence: int = 0
     ) -> None:
-        """Append one message; times in integer nanoseconds."""
+        """Append one message; times in integer nanoseconds. ``data`` is in the form the spec takes:
+        as received for a spec from :func:`channel_spec_for`, as stored for one read from a file."""
         channel_id = self._channels.get(spec.topic) or self.channel(spec)
+        if spec.from_wire is not None:
+            data = spec.from_wire(data)
         if self._chunk is None:
             self._writer.add_message(
                 channel_id=channel_id, log_time=log_time, data=data, publish_time=publish_time, sequence=sequence
@@ -330,11 +361,12 @@ class RecordingWriter:
             lane = lanes.get(key)
             if lane is None:
                 flushed = self.bytes_written
-                channel_id = self.channel(channel_spec_for(key, encoding))
-                lane = lanes[key] = (channel_id, chunk.entries(channel_id).append, SENSOR_SECONDS.get(kind_of(key)))  # type: ignore[arg-type]
+                spec = channel_spec_for(key, encoding)
+                channel_id = self.channel(spec)
+                lane = lanes[key] = (channel_id, chunk.entries(channel_id).append, SENSOR_SECONDS.get(kind_of(key)), spec.from_wire)  # type: ignore[arg-type]
                 if self.bytes_written != flushed:  # registering it closed a chunk
                     break
-            channel_id, entry, seconds_of = lane
+            channel_id, entry, seconds_of, stored = lane
             offset = len(buffer)
             # publish time: sensor_time_ns(kind, payload), inline
             if seconds_of is None:
@@ -346,6 +378,8 @@ class RecordingWriter:
                         publish_time = log_time
                 except errors:
                     publish_time = log_time
+            if stored is not None:
+                payload = stored(payload)
             entry(log_time)
             entry(offset)
             buffer += pack(opcode, fields + len(payload), channel_id, 0, log_time, publish_time)
@@ -357,6 +391,11 @@ class RecordingWriter:
         return written
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """Add a metadata record. Names are unique in a file: the n-th record of one name (n >= 2)
+        is written as ``name#n`` (:func:`metadata_base_name` reads it back as ``name``)."""
+        count = self._metadata_names[name] = self._metadata_names.get(name, 0) + 1
+        if count > 1:
+            name = f"{name}{REPEAT_MARK}{count}"
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
         self.bytes_written = self._stream.tell()
 
@@ -397,6 +436,9 @@ class RecordingWriter:
 
 @dataclass
 class RecordedMessage:
+    """One recorded message; ``data`` is the payload as it travelled on Zenoh (for the
+    acceleration: the binary chunk, whether the file stores it so or as protobuf)."""
+
     topic: str
     channel: ChannelSpec
     log_time: int
@@ -416,8 +458,9 @@ class RecordingReader:
     """
 
     path: str
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)  # by name, the last one wins
-    metadata_records: list[tuple[str, dict[str, str]]] = field(default_factory=list)  # in file order
+    # by name (metadata_base_name: a repeat's number dropped), the last one wins
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    metadata_records: list[tuple[str, dict[str, str]]] = field(default_factory=list)  # in file order, base names
     channels: dict[int, ChannelSpec] = field(default_factory=dict)
     statistics: Statistics | None = None
     complete: bool = False
@@ -457,9 +500,8 @@ class RecordingReader:
                         self.truncated = True
                         self.stop_reason = f"message on unknown channel {record.channel_id}"
                         break
-                    yield RecordedMessage(
-                        spec.topic, spec, record.log_time, record.publish_time, record.sequence, record.data
-                    )
+                    data = record.data if spec.to_wire is None else spec.to_wire(record.data)
+                    yield RecordedMessage(spec.topic, spec, record.log_time, record.publish_time, record.sequence, data)
                 elif isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
@@ -467,8 +509,9 @@ class RecordingReader:
                         record, schemas.get(record.schema_id)
                     )
                 elif isinstance(record, Metadata):
-                    self.metadata[record.name] = dict(record.metadata)
-                    self.metadata_records.append((record.name, dict(record.metadata)))
+                    name = metadata_base_name(record.name)
+                    self.metadata[name] = dict(record.metadata)
+                    self.metadata_records.append((name, dict(record.metadata)))
                 elif isinstance(record, Statistics):
                     self.statistics = record
                 elif isinstance(record, Footer):
@@ -487,9 +530,21 @@ SCHEMA_OF_KIND = {
     "status": "node_status",
     "state": "monitor_state",
 }
-# Message encoding of the binary acceleration chunk (layout in schemas/accel_chunk.md; the channel's
-# jsonschema carries the header layout under "x-gearmon-encoding").
+# Message encoding under which 0.1.0 recorded the binary acceleration chunk as it came (layout in
+# schemas/accel_chunk.md; the channel's jsonschema carries the header layout under
+# "x-gearmon-encoding"). Readers still take it; the recorder now writes ACCEL_PROTOBUF.
 ACCEL_ENCODING = "gearmon.accel_chunk"
+# (message encoding, schema encoding, schema name) of the acceleration channels written now.
+ACCEL_PROTOBUF = ("protobuf", "protobuf", accel_protobuf.SCHEMA_NAME)
+
+
+def _accel_to_wire(data: bytes) -> bytes:
+    """A recorded protobuf AccelChunk as the binary chunk; bytes that are not one are given back
+    as they are (a reader then counts them undecodable, as for any bad chunk)."""
+    try:
+        return accel_protobuf.to_wire(data)
+    except accel_chunk.ChunkDecodeError:
+        return bytes(data)
 _SENSOR_TIME_OFFSET = accel_chunk.HEADER_DTYPE.fields["sensor_time_s"][1]
 # magic, sensor_time_s of an acceleration chunk header (HEADER_SIZE bytes)
 _unpack_accel_time = struct.Struct(
@@ -517,9 +572,12 @@ def channel_spec_for(key: str, encoding: str = "") -> ChannelSpec:
     kind = kind_of(key)
     if kind is None:
         return ChannelSpec(key, encoding or "application/octet-stream", "", "", b"")
+    if kind == "accel":
+        message_encoding, schema_encoding, schema_name = ACCEL_PROTOBUF
+        return ChannelSpec(key, message_encoding, schema_name, schema_encoding, accel_protobuf.FILE_DESCRIPTOR_SET,
+                           from_wire=accel_protobuf.from_wire)
     name = SCHEMA_OF_KIND[kind]
-    message_encoding = ACCEL_ENCODING if kind == "accel" else "json"
-    return ChannelSpec(key, message_encoding, f"gearmon.{name}", "jsonschema", _schema_file(name))
+    return ChannelSpec(key, "json", f"gearmon.{name}", "jsonschema", _schema_file(name))
 
 
 # The sensor time of a JSON message is one or two of its fields. msgspec decodes just those (the
@@ -530,10 +588,6 @@ def channel_spec_for(key: str, encoding: str = "") -> ChannelSpec:
 # (tests/test_record_fast.py holds the two equal).
 class _WindowEnd(msgspec.Struct, gc=False):  # numbers only: nothing for the GC to track
     window_end_s: int | float
-
-
-class _WallTime(msgspec.Struct, gc=False):
-    wall_time_s: int | float
 
 
 class _TachBlock(msgspec.Struct, gc=False):
@@ -579,15 +633,16 @@ def _accel_seconds(payload: bytes) -> float | None:
 
 # Message kind -> the sensor time of its messages in seconds (None or an exception: it has none):
 # acceleration: its first sample; tach: its first covered sample; features, chart points and
-# alarms: the end of their window (when the value became known); status: its wall time. Other kinds
-# (the state answer, foreign keys) have none.
+# alarms: the end of their window (when the value became known). Other kinds have none and get the
+# receive time: the status (several nodes publish on one status key, each with its own clock, so
+# their wall_time_s would interleave out of order; the recorder's clock is one timebase), the
+# state answer, foreign keys.
 SENSOR_SECONDS: dict[str, Callable[[bytes], float | None]] = {
     "accel": _accel_seconds,
     "tach": _tach_seconds,
     "feature": _field_seconds(_WindowEnd),
     "chart": _field_seconds(_WindowEnd),
     "alarm": _field_seconds(_WindowEnd),
-    "status": _field_seconds(_WallTime),
 }
 # What reading a sensor time may raise on a bad payload: it then has none.
 SENSOR_TIME_ERRORS = (ValueError, KeyError, TypeError, ZeroDivisionError, OverflowError, RecursionError, struct.error)

@@ -26,13 +26,16 @@ from pydantic import Field, field_validator
 
 from schemas import keys
 from services.config import NodeConfig, add_config_argument, load
-from services.recording import ACCEL_ENCODING, RecordingError, RecordingReader, UnreadableRecording
+from services.recording import ACCEL_ENCODING, ACCEL_PROTOBUF, RecordingError, RecordingReader, UnreadableRecording
 from services.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
 from services.sim import Pacer
 
+# The Zenoh encoding of a recorded channel's messages (the reader gives them in their wire form:
+# an acceleration chunk recorded as protobuf goes out as the binary chunk it came as).
 ZENOH_ENCODING = {
     "json": zenoh.Encoding.APPLICATION_JSON,
     ACCEL_ENCODING: zenoh.Encoding.APPLICATION_OCTET_STREAM,
+    ACCEL_PROTOBUF[0]: zenoh.Encoding.APPLICATION_OCTET_STREAM,
 }
 
 

@@ -183,7 +183,7 @@ def _alarm_line(text: str) -> str:
     """One alarm JSON line as a readable line; the text itself if it is not an alarm."""
     try:
         a = json.loads(text)
-        lcl = "-" if a["lcl"] is None else f"{a['lcl']:.5g}"
+        lcl = "-" if a.get("lcl") is None else f"{a['lcl']:.5g}"
         return (f"{a['transition'].upper():8} {a['gearbox']} {a['chart']}({a['feature']}) window {a['window_index']} "
                 f"[{a['window_start_s']:.3f}, {a['window_end_s']:.3f}) s: {a['statistic']:.5g} {a['direction']} "
                 f"(limits {lcl} .. {a['ucl']:.5g}, cl {a['cl']:.5g})")

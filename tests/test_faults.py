@@ -18,7 +18,7 @@ import zenoh
 from mcap.exceptions import McapError
 from mcap.stream_reader import StreamReader
 
-from schemas import accel_chunk
+from schemas import accel_chunk, accel_protobuf
 from test_reliability_harness import Node, client_config, free_port, on_tmpfs, run_gearmon, tmpfs_available, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 
@@ -38,7 +38,7 @@ def accel_chunks(path: Path, gearbox: str | None = None) -> list[tuple[int, int]
                 if kind == "Channel":
                     channels[record.id] = record.topic
                 elif kind == "Message" and channels.get(record.channel_id, "").endswith(topic):
-                    chunk = accel_chunk.decode(record.data)
+                    chunk = accel_chunk.decode(accel_protobuf.to_wire(record.data))  # stored as protobuf
                     chunks.append((chunk.first_index, chunk.samples.size))
         except (McapError, EOFError, ValueError):
             pass  # a truncated tail: everything before it was read

@@ -21,11 +21,11 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from schemas import accel_chunk, keys
+from schemas import accel_chunk, accel_protobuf, keys
 from schemas.messages import Alarm, MonitorState, Tach
 from services.record import MONITOR_METADATA_PREFIX, Received, RecordConfig, Recorder, main as record_main
 from services.recording import (
-    ACCEL_ENCODING,
+    ACCEL_PROTOBUF,
     RECORDING_METADATA,
     RecordingError,
     RecordingReader,
@@ -92,20 +92,22 @@ def test_channels_carry_schemas_and_times(tmp_path):
         summary = reader.get_summary()
         topics = {c.topic: c for c in summary.channels.values()}
         assert set(topics) == {"gearmon/gb1/accel", "gearmon/gb1/alarm"}
-        assert topics["gearmon/gb1/accel"].message_encoding == ACCEL_ENCODING
+        assert topics["gearmon/gb1/accel"].message_encoding == ACCEL_PROTOBUF[0]
         assert topics["gearmon/gb1/alarm"].message_encoding == "json"
         got = []
         for schema, channel, message in reader.iter_messages(log_time_order=False):
-            assert schema.encoding == "jsonschema"
-            got.append(message.data)
             if channel.message_encoding == "json":
+                assert schema.encoding == "jsonschema"
+                got.append(message.data)
                 # Foxglove-friendly: each JSON message validates against its channel's schema.
                 jsonschema.validate(json.loads(message.data), json.loads(schema.data))
                 assert message.publish_time == round(json.loads(message.data)["window_end_s"] * 1e9)
             else:
-                header = accel_chunk.decode(message.data)
+                assert (schema.encoding, schema.name) == ACCEL_PROTOBUF[1:]
+                assert schema.data == accel_protobuf.FILE_DESCRIPTOR_SET
+                got.append(accel_protobuf.to_wire(message.data))
+                header = accel_chunk.decode(got[-1])
                 assert message.publish_time == round(header.sensor_time_s * 1e9)
-                assert json.loads(schema.data)["x-gearmon-encoding"]["header_size"] == accel_chunk.HEADER_SIZE
         assert got == payloads
         assert summary.statistics.message_count == len(payloads)
 
@@ -156,7 +158,8 @@ def test_recover_makes_a_cut_file_indexed(tmp_path, capsys):
     assert result.truncated and result.messages > 0
     with open(fixed, "rb") as f:
         reader = make_reader(f)
-        got = [m.data for _, _, m in reader.iter_messages(log_time_order=False)]
+        got = [accel_protobuf.to_wire(m.data) if c.message_encoding == "protobuf" else m.data
+               for _, c, m in reader.iter_messages(log_time_order=False)]
         assert reader.get_summary().statistics.message_count == result.messages
         assert [m.name for m in reader.iter_metadata()] == []  # the sample file has none
     assert got == payloads[: len(got)]
@@ -286,7 +289,7 @@ def test_sigint_finishes_and_sigkill_loses_at_most_the_flush_interval(router, tm
         summary = reader.get_summary()
         assert summary is not None and summary.chunk_indexes
         accel = [m for _, c, m in reader.iter_messages(topics=[keys.accel("gbk")])]
-    assert [accel_chunk.decode(m.data).first_index for m in accel] == [i * CHUNK for i in range(published)]
+    assert [accel_chunk.decode(accel_protobuf.to_wire(m.data)).first_index for m in accel] == [i * CHUNK for i in range(published)]
 
     reader = RecordingReader(killed)
     indices = [accel_chunk.decode(m.data).first_index for m in reader.messages() if m.topic == keys.accel("gbk")]

@@ -28,7 +28,7 @@ from mcap.stream_reader import StreamReader
 from mcap.records import Message, Statistics
 from mcap.writer import Writer
 
-from schemas import accel_chunk, keys
+from schemas import accel_chunk, accel_protobuf, keys
 from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
 from services.record import RecordConfig, Recorder
 from services.recording import (
@@ -49,18 +49,17 @@ CHUNK = 308
 
 def reference_sensor_time_ns(kind: str | None, payload: bytes) -> int | None:
     """The publish time as the recorder read it before msgspec: a full json.loads (and an MCAP
-    time must fit an unsigned 64-bit integer, else there is none)."""
+    time must fit an unsigned 64-bit integer, else there is none). A status has none: several
+    nodes' clocks share its key, so it is recorded at its receive time."""
     try:
         if kind == "accel":
             if len(payload) < accel_chunk.HEADER_SIZE or payload[:4] != accel_chunk.MAGIC:
                 return None
             seconds = struct.unpack_from("<d", payload, 24)[0]
-        elif kind in ("tach", "feature", "chart", "alarm", "status"):
+        elif kind in ("tach", "feature", "chart", "alarm"):
             message = json.loads(payload)
             if kind == "tach":
                 seconds = message["block_start_index"] / message["sample_rate"]
-            elif kind == "status":
-                seconds = message["wall_time_s"]
             else:
                 seconds = message["window_end_s"]
         else:
@@ -145,7 +144,12 @@ class PlainRecording:
     def write(self, item: Received) -> None:
         publish = reference_sensor_time_ns(kind_of(item.key), item.payload)
         self.writer.add_message(channel_id=self.channel(item.key, item.encoding), log_time=item.log_time,
-                                data=item.payload, publish_time=item.log_time if publish is None else publish)
+                                data=stored(item), publish_time=item.log_time if publish is None else publish)
+
+
+def stored(item: Received) -> bytes:
+    """The message as the file holds it: the acceleration as its protobuf form."""
+    return accel_protobuf.from_wire(item.payload) if kind_of(item.key) == "accel" else item.payload
 
 
 def read_indexed(path: Path):
@@ -170,11 +174,13 @@ def read_streaming(path: Path):
     return statistics, messages
 
 
-def expected(items: list[Received]):
+def expected(items: list[Received], wire: bool = False):
+    """The messages as the file holds them, or (``wire``) as RecordingReader gives them back."""
     out = []
     for item in items:
         publish = reference_sensor_time_ns(kind_of(item.key), item.payload)
-        out.append((item.key, item.log_time, item.log_time if publish is None else publish, 0, item.payload))
+        out.append((item.key, item.log_time, item.log_time if publish is None else publish, 0,
+                    item.payload if wire else stored(item)))
     return out
 
 
@@ -275,8 +281,10 @@ def test_recorder_messages_times_and_statistics(tmp_path):
     check_statistics(summary.statistics, summary.channels, messages)
     statistics, streamed = read_streaming(tmp_path / "r.mcap")
     assert streamed == messages and statistics == summary.statistics
-    # every message of the gearmon kinds has its sensor time, not the receive time
-    assert all(m[2] != m[1] for m in messages if kind_of(m[0]) not in (None, "state"))
+    # every message of the gearmon kinds has its sensor time, not the receive time; a status its
+    # receive time (one timebase for the several nodes on its key)
+    assert all(m[2] != m[1] for m in messages if kind_of(m[0]) not in (None, "state", "status"))
+    assert all(m[2] == m[1] for m in messages if kind_of(m[0]) == "status")
     assert recorder.message_count == len(items)
     assert recorder.bytes_received == sum(len(i.payload) for i in items)
 
@@ -345,13 +353,13 @@ def test_sigkill_leaves_every_flushed_message(tmp_path):
     reader = RecordingReader(killed)
     got = [(m.topic, m.log_time, m.publish_time, m.sequence, m.data) for m in reader.messages()]
     assert reader.truncated and not reader.complete
-    assert got == expected(items)[:on_disk]
+    assert got == expected(items, wire=True)[:on_disk]
     fixed = tmp_path / "fixed.mcap"
     proc = subprocess.run([sys.executable, "-m", "services.cli", "recover", str(killed), str(fixed)],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     summary, messages = read_indexed(fixed)
-    assert messages == got
+    assert messages == expected(items)[:on_disk]  # as stored, the acceleration as protobuf
     check_statistics(summary.statistics, summary.channels, messages)
 
 
@@ -419,7 +427,9 @@ def test_publish_time_of_schema_messages(kind, seconds, gearbox, name):
     }[kind]()
     payload = message.model_dump_json().encode()
     assert sensor_time_ns(kind, payload) == reference_sensor_time_ns(kind, payload)
-    if math.isfinite(float(seconds)) and 0 <= round(float(seconds) * 1e9) < 2**64:
+    if kind == "status":
+        assert sensor_time_ns(kind, payload) is None  # recorded at its receive time
+    elif math.isfinite(float(seconds)) and 0 <= round(float(seconds) * 1e9) < 2**64:
         assert sensor_time_ns(kind, payload) == round(float(seconds) * 1e9)
 
 

@@ -36,7 +36,7 @@ def test_counts_gaps_overlaps_and_schemas(tmp_path):
     assert (accel.messages, accel.samples, accel.first_sample, accel.end_sample) == (6, 600, 0, 550)
     assert (accel.gaps, accel.missing_samples, accel.overlaps, accel.gap_list) == (1, 50, 1, [(300, 350)])
     assert {c.topic: c for c in s.channels}[keys.accel("gb2")].undecodable == 1
-    assert [sc["name"] for sc in s.schemas] == ["gearmon.accel_chunk", "gearmon.alarm"]
+    assert [sc["name"] for sc in s.schemas] == ["gearmon.AccelChunk", "gearmon.alarm"]
     assert (s.last_log_ns - s.first_log_ns) == 5 * 10**7
     text = render(s)
     assert "gap: expected sample 300, got 350 (50 missing)" in text

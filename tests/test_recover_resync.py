@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from schemas import accel_chunk, keys
+from schemas import accel_chunk, accel_protobuf, keys
 from services.recover import recover
 from services.recording import RecordingWriter, channel_spec_for, sensor_time_ns
 
@@ -60,10 +60,12 @@ def write_recording(path, compression="none", finish=True) -> tuple[list[list[by
 
 
 def read_indexed(path) -> list[bytes]:
+    """Every message with mcap's indexed reader, in its wire form (the acceleration is stored as protobuf)."""
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        got = [m.data for _, _, m in reader.iter_messages(log_time_order=False)]
+        got = [accel_protobuf.to_wire(m.data) if c.message_encoding == "protobuf" else m.data
+               for _, c, m in reader.iter_messages(log_time_order=False)]
         assert summary.statistics.message_count == len(got)
         return got
 
@@ -212,7 +214,7 @@ def test_a_real_recording_damaged_in_two_places_keeps_every_other_chunk(tmp_path
         assert reader.get_summary().statistics.message_count == len(messages)
         names = [m.name for m in reader.iter_metadata()]
     assert "gearmon.recording" in names
-    got = [(c.first_index, c.samples.size) for c in map(accel_chunk.decode, (m.data for m in messages))]
+    got = [(c.first_index, c.samples.size) for c in map(accel_chunk.decode, (accel_protobuf.to_wire(m.data) for m in messages))]
 
     def in_chunk(ci) -> int:
         with open(out, "rb") as f:  # messages of that chunk in the original file (its log time range)
@@ -231,7 +233,7 @@ def test_a_real_recording_damaged_in_two_places_keeps_every_other_chunk(tmp_path
 def accel_indices(path) -> list[tuple[int, int]]:
     with open(path, "rb") as f:
         return [(c.first_index, c.samples.size) for c in (
-            accel_chunk.decode(m.data) for _, _, m in make_reader(f).iter_messages(log_time_order=False))]
+            accel_chunk.decode(accel_protobuf.to_wire(m.data)) for _, _, m in make_reader(f).iter_messages(log_time_order=False))]
 
 
 def test_a_damaged_summary_loses_nothing(tmp_path):

@@ -34,11 +34,14 @@ def test_every_schema_is_valid_and_requires_schema_version():
 
 
 def test_alarm_has_the_documented_fields():
-    required = set(json.loads((JSON_DIR / "alarm.schema.json").read_text())["required"])
+    schema = json.loads((JSON_DIR / "alarm.schema.json").read_text())
+    required = set(schema["required"])
     assert {
         "schema_version", "gearbox", "chart", "feature", "window_index", "window_start_s", "window_end_s",
-        "statistic", "cl", "ucl", "lcl", "direction", "transition", "severity",
+        "statistic", "cl", "ucl", "direction", "transition", "severity",
     } <= required
+    # lcl may be None (an upper one-sided chart): then it is absent, never null
+    assert "lcl" not in required and schema["properties"]["lcl"]["type"] == "number"
 
 
 def test_alarm_json_validates_against_schema_file_and_round_trips():

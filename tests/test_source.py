@@ -17,6 +17,7 @@ from gearmodel.parameters import GearParameters
 from schemas import keys
 from schemas.generate import JSON_DIR
 from schemas.messages import NodeStatus, Source
+from services.recording import metadata_base_name
 from test_reliability_harness import Node, client_config, free_port, run_gearmon, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 
@@ -62,9 +63,11 @@ def test_the_recording_holds_the_configuration_of_every_simulator_and_inspect_pr
     sources: dict[str, list[dict]] = {}
     for name, data in records:
         if name.startswith("gearmon.source/"):
-            assert data["gearbox"] == name.split("/", 1)[1] and data["role"] == "sim"
+            # each name once in the file: the n-th record of a gearbox's source is gearmon.source/<gb>#n
+            assert data["gearbox"] == metadata_base_name(name).split("/", 1)[1] and data["role"] == "sim"
             sources.setdefault(data["gearbox"], []).append(json.loads(data["source"]))
     assert set(sources) == {"g1", "g2"}, [n for n, _ in records]
+    assert len({n for n, _ in records}) == len(records)
     for docs in sources.values():
         for doc in docs:
             jsonschema.validate(doc, SOURCE_SCHEMA)
