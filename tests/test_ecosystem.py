@@ -264,3 +264,28 @@ def test_the_protobuf_form_gives_back_every_payload_exactly():
         stored = accel_protobuf.from_wire(payload)
         assert accel_protobuf.to_wire(stored) == payload
     assert accel_protobuf.fields_of(accel_protobuf.from_wire(b"junk")) == {7: b"junk"}
+
+
+def test_every_foxglove_path_in_the_docs_names_a_recorded_topic_and_a_parsed_field(recording):
+    """docs/ecosystem.md's message paths (gb1 there, GEARBOX here) against the recording."""
+    import re
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "ecosystem.md").read_text()
+    found = channels(recording)
+    parsed = {}
+    for topic, (_, schema, _) in found.items():
+        if schema.encoding == "jsonschema":
+            parsed[topic] = plottable_paths(parse_json_schema(json.loads(schema.data), schema.name), schema.name)
+    parsed[keys.accel(GEARBOX)] = {".samples[:]": "float32", ".first_index": "uint64", ".sample_rate": "float64",
+                                   ".sensor_time_s": "float64"}  # the protobuf message's fields
+    paths = re.findall(r"`(gearmon/[A-Za-z0-9_/-]+)(\{[^}`]*\})?((?:\.[A-Za-z0-9_]+(?:\[:\])?)+)`", text)
+    assert len(paths) >= 12, paths
+    for topic, condition, field in paths:
+        topic = topic.replace("/gb1/", f"/{GEARBOX}/")
+        assert topic in parsed, topic
+        if field not in parsed[topic]:  # a string field (alarm.transition) is offered too, not plotted
+            schema = json.loads(found[topic][1].data)
+            assert field.lstrip(".") in schema["properties"], (topic, field)
+        if condition:
+            name = re.match(r'\{(\w+)==', condition).group(1)
+            assert name in json.loads(found[topic][1].data)["properties"], condition
