@@ -70,6 +70,18 @@ RERUN_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
 LANES = ("events", "raw")
 
 
+# When the view only writes a file (no viewer waiting for the latest data), it sends the envelope
+# and lets Rerun's batcher collect rows in large chunks: fewer, bigger chunks make a much smaller
+# .rrd (each chunk carries its own Arrow schema) that loads faster; docs/benchmarks.md, ## view.
+LIVE_TRACE_BATCH = 0.1
+FILE_TRACE_BATCH = 10.0
+
+
+def file_batcher():
+    """Rerun's chunk batcher for a file-only view: flushed every 10 s of wall time or 8 MiB."""
+    return rr.ChunkBatcherConfig(flush_tick=10.0, flush_num_bytes=8 << 20, flush_num_rows=1 << 20)
+
+
 class ViewConfig(NodeConfig, GeometrySettings):
     """Settings of `gearmon view`."""
 
@@ -91,7 +103,10 @@ class ViewConfig(NodeConfig, GeometrySettings):
     harmonics: int = Field(4, ge=1, description="mesh harmonics marked in the spectrum")
     sidebands: int = Field(3, ge=0, description="sidebands marked on each side of each harmonic")
     trace_seconds: float = Field(1.0, gt=0.0, description="sensor seconds of raw trace on screen")
-    trace_batch: float = Field(0.1, ge=0.0, description="sensor seconds of envelope sent in one column")
+    trace_batch: float | None = Field(
+        None, ge=0.0, description="sensor seconds of envelope sent in one column (default: 0.1 with a viewer, "
+        f"{FILE_TRACE_BATCH:g} when only writing a file)",
+    )
     queue_raw: int = Field(1024, ge=1, description="acceleration and tach messages the inbox holds before dropping")
     queue_events: int = Field(8192, ge=1, description="other messages the inbox holds before dropping")
     state_timeout: float = Field(1.0, ge=0.0, description="seconds to wait for a monitor's state (baseline)")
@@ -112,6 +127,18 @@ class ViewConfig(NodeConfig, GeometrySettings):
         if not self.sidebands < teeth / 2:
             raise ValueError(f"sidebands must be below teeth / 2 = {teeth / 2:g}, got {self.sidebands}")
         return self
+
+    @property
+    def file_only(self) -> bool:
+        """Only a .rrd file is written: no viewer waits for the latest data."""
+        return self.sink == "none" and self.save is not None
+
+    @property
+    def envelope_batch(self) -> float:
+        """Sensor seconds of envelope sent in one column (trace_batch, else by the sinks)."""
+        if self.trace_batch is not None:
+            return self.trace_batch
+        return FILE_TRACE_BATCH if self.file_only else LIVE_TRACE_BATCH
 
     def spectrum_samples(self, sample_rate: float | None) -> int:
         """Samples per spectrum for a stream of ``sample_rate``: spectrum_window, else the geometry's window."""
@@ -296,7 +323,7 @@ class RerunView:
         env = g.envelope.push(chunk.first_index, chunk.samples)
         if len(env):
             g.trace.append((t_of(env.start_index), env.low, env.high))
-            if g.trace[-1][0][-1] - g.trace[0][0][0] >= self.config.trace_batch:
+            if g.trace[-1][0][-1] - g.trace[0][0][0] >= self.config.envelope_batch:
                 self._send_trace(g)
         end_t = t_of(chunk.first_index + chunk.samples.size)
         self._note_time(g, end_t)
@@ -690,8 +717,10 @@ def _wait_listening(process, port: int, what: str, timeout: float = 10.0) -> Non
     raise ValueError(f"{what} did not listen on 127.0.0.1:{port} within {timeout:g} s")
 
 
-def new_recording(recording_id: str | None = None):
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+def new_recording(recording_id: str | None = None, config: "ViewConfig | None" = None):
+    """A recording stream; batched for a file when ``config`` only writes one (file_only)."""
+    batcher = file_batcher() if config is not None and config.file_only else None
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id, batcher_config=batcher)
     # Sensor time is the time of everything shown; the wall clock of logging would only add a
     # second, misleading timeline (and is meaningless when converting a recording).
     rec.set_log_time_enabled(False)
@@ -748,7 +777,7 @@ def main(config: ViewConfig, session=None, stop: threading.Event | None = None, 
         inbox.offer(lane_of(topic), (key, sample.payload.to_bytes()))
 
     # The sinks first: a viewer that cannot start is reported at once, not after Zenoh connects.
-    rec = recording if recording is not None else new_recording()
+    rec = recording if recording is not None else new_recording(config=config)
     sinks = Sinks(rec, config)
     sys.stderr.write(f"gearmon view: {config.gearbox} -> {'; '.join(sinks.description)}\n")
     sys.stderr.flush()
@@ -816,7 +845,7 @@ def view_recording(path: str | Path, config: ViewConfig, recording=None) -> View
     from services.record import MONITOR_METADATA_PREFIX
     from services.recording import RecordingReader
 
-    rec = recording if recording is not None else new_recording()
+    rec = recording if recording is not None else new_recording(config=config)
     sinks = Sinks(rec, config)
     view = RerunView(rec, config)
     pattern = config.gearbox

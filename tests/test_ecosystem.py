@@ -289,3 +289,26 @@ def test_every_foxglove_path_in_the_docs_names_a_recorded_topic_and_a_parsed_fie
         if condition:
             name = re.match(r'\{(\w+)==', condition).group(1)
             assert name in json.loads(found[topic][1].data)["properties"], condition
+
+
+def test_view_save_writes_few_large_chunks(recording, tmp_path):
+    """A file-only view batches for the file: far fewer chunks (each carries its Arrow schema) and a
+    smaller .rrd than the same view batched for a live viewer, with every row kept."""
+    from rerun.chunk import RrdReader
+
+    from services.view import ViewConfig, new_recording, view_recording
+
+    def stats(path):
+        chunks = rows = 0
+        for chunk in RrdReader(str(path)).stream():
+            chunks += 1
+            rows += chunk.num_rows
+        return chunks, rows, path.stat().st_size
+
+    compact, live = tmp_path / "compact.rrd", tmp_path / "live.rrd"
+    view_recording(recording, ViewConfig(sink="none", save=compact))
+    # as a viewer is fed: envelope columns of 0.1 s, the batcher's default flush
+    view_recording(recording, ViewConfig(sink="none", save=live, trace_batch=0.1), recording=new_recording())
+    (c_chunks, c_rows, c_size), (l_chunks, l_rows, l_size) = stats(compact), stats(live)
+    assert c_rows == l_rows
+    assert c_chunks * 2 < l_chunks and c_size < l_size, (c_chunks, l_chunks, c_size, l_size)
