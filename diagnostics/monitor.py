@@ -52,6 +52,7 @@ from diagnostics.features import FEATURES
 from diagnostics.indicators import GEAR_INDICATORS, na4, residual_variance, tooth_sector_projection
 from diagnostics.signature import crack_signature_projection
 from diagnostics.synchronous import decompose, resample_revolutions, synchronous_average
+from diagnostics.tachless import TachlessTracker
 from diagnostics.windows import Gap, Windower
 from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ, PAPER_TEETH, PAPER_WINDOW, Geometry, window_samples
 
@@ -97,6 +98,20 @@ class MonitorConfig(BaseModel):
         description="crack_signature: the TSA change per unit crack on the tooth at the tach pulse "
         "(points_per_revolution values).",
     )
+    tach: Literal["auto", "channel", "derived", "none"] = Field(
+        "auto", description="Where the synchronous features' revolutions come from: 'channel' the tach "
+        "pulses pushed with the samples, 'derived' the shaft angle demodulated from a mesh harmonic of the "
+        "signal (diagnostics.tachless, from teeth and shaft_hz), 'auto' the channel when the stream has one "
+        "(pulses pushed with its first chunk, even none), else derived; 'none' no tach at all.",
+    )
+    tach_harmonic: int | None = Field(
+        None, ge=1, description="Derived tach: the mesh harmonic whose phase is followed (None: at each lock the "
+        "strongest of the first five, by order^2 x SNR).")
+    tach_bandwidth: float | None = Field(
+        None, gt=0, description="Derived tach: Hz of the phase demodulation (default shaft_hz / 2).")
+    tach_speed_range: float | None = Field(
+        None, gt=0, lt=1, description="Derived tach: the search for the harmonic covers shaft_hz x (1 +- this) "
+        "(default 0.25 for the first harmonic, 0.8 / (2 harmonic + 1) above).")
     shaft_orders: int = Field(1, ge=0, description="Low shaft orders removed from the residual signal.")
     sidebands: int = Field(1, ge=0, description="Sideband orders around each mesh harmonic removed from the difference signal.")
 
@@ -136,6 +151,11 @@ class MonitorConfig(BaseModel):
             raise ValueError(f"sidebands must be in 0..{(self.teeth - 1) // 2} for {self.teeth} teeth")
         if self.teeth > self.points_per_revolution // 2:
             raise ValueError("points_per_revolution must be at least twice teeth")
+        if self.tach == "none" and self.synchronous:
+            raise ValueError("tach 'none' leaves the synchronous features without revolutions: "
+                             "use tach auto, channel or derived")
+        if self.synchronous and self.tach in ("auto", "derived"):
+            self.tachless_tracker()  # the derived tach must be possible for this geometry
         tooth = [n for n in self.features if n in TOOTH_FEATURES]
         if tooth and self.points_per_revolution % self.teeth:
             raise ValueError(f"{tooth[0]} needs points_per_revolution to be a multiple of teeth")
@@ -153,6 +173,11 @@ class MonitorConfig(BaseModel):
     def geometry(self) -> Geometry:
         """The stream geometry this monitor is configured for (a baseline records it)."""
         return Geometry(sample_rate=self.sample_rate, teeth=self.teeth, shaft_hz=self.shaft_hz, window=self.window)
+
+    def tachless_tracker(self):
+        """A new :class:`~diagnostics.tachless.TachlessTracker` for this geometry (the derived tach)."""
+        return TachlessTracker(self.sample_rate, self.teeth, self.shaft_hz, harmonic=self.tach_harmonic,
+                               bandwidth=self.tach_bandwidth, speed_range=self.tach_speed_range)
 
     @property
     def synchronous(self) -> bool:
@@ -319,6 +344,9 @@ class ConditionMonitor:
         self._labels = self.config.chart_labels
         self._synchronous = self.config.synchronous
         self.counters: dict[str, int] = dict.fromkeys(_COUNTERS, 0)
+        # Where the revolutions come from: config.tach, "auto" until the first chunk decides it.
+        self.tach_source: str = self.config.tach if self._synchronous else "none"
+        self._tracker: TachlessTracker | None = None
         self._learning: dict[str, list[float]] = {n: [] for n in self._names}
         self._learn_count = 0
         self._learn_tsas: list[np.ndarray] = []
@@ -366,7 +394,15 @@ class ConditionMonitor:
 
     @property
     def next_index(self) -> int | None:
+        """The sample index the stream is expected to continue with (None before the first push)."""
+        if self._tracker is not None and self._tracker._next is not None:
+            return self._tracker._next
         return self._windower.next_index
+
+    @property
+    def tracker(self) -> TachlessTracker | None:
+        """The derived tach (None unless the revolutions come from the signal itself)."""
+        return self._tracker
 
     def fresh(self) -> ConditionMonitor:
         """A monitor with this one's configuration, baseline and reference TSA, at the start of a
@@ -394,11 +430,24 @@ class ConditionMonitor:
         self.counters["chunks"] += 1
         self.counters["samples"] += x.size
         tach = None if tach_indices is None else np.asarray(tach_indices, dtype=np.int64)
+        if self.tach_source == "auto":  # a stream that comes with a tach channel uses it
+            self.tach_source = "channel" if tach is not None else "derived"
+        if self.tach_source == "derived":
+            if self._tracker is None:
+                self._tracker = self.config.tachless_tracker()
+            events: list[Event] = []
+            for segment in self._tracker.push(int(first_index), x):
+                events += self._cut(segment.first_index, segment.samples, segment.pulses)
+            return events
+        return self._cut(int(first_index), x, tach if self.tach_source == "channel" else None)
+
+    def _cut(self, first_index: int, x: np.ndarray, tach: np.ndarray | None) -> list[Event]:
+        """Samples (with their tach pulses) into windows, and each window's events."""
         events: list[Event] = []
         # Extreme but finite data (a stuck sensor, a saturated one) may give inf or NaN features:
         # they are reported as such and not charted, without a warning per window.
         with np.errstate(all="ignore"):
-            for item in self._windower.push(int(first_index), x, tach):
+            for item in self._windower.push(first_index, x, tach):
                 if isinstance(item, Gap):
                     if item.got_index > item.expected_index:
                         # Whole windows that would have fitted from the dropped window's start.
@@ -625,6 +674,8 @@ class ConditionMonitor:
             "charts": [[name, label, chart.state()] for (name, label), chart in self._charts.items()],
             "out": [[name, label, out] for (name, label), out in self._out.items()],
             "missing": dict(self.missing),
+            "tach_source": self.tach_source,
+            "tracker": None if self._tracker is None else self._tracker.state(),
         }
 
     @classmethod
@@ -655,6 +706,9 @@ class ConditionMonitor:
             monitor._charts = {(n, lbl): ControlChart.from_state(s) for n, lbl, s in state["charts"]}
             monitor._out = {(n, lbl): bool(o) for n, lbl, o in state["out"]}
             monitor.missing = dict(state["missing"])
+            monitor.tach_source = state.get("tach_source", monitor.tach_source)  # absent before the derived tach
+            if state.get("tracker") is not None:
+                monitor._tracker = TachlessTracker.from_state(state["tracker"])
         except (KeyError, TypeError, IndexError) as exc:
             raise StateError(f"not a ConditionMonitor state (missing or bad {exc})") from exc
         return monitor

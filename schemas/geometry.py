@@ -25,6 +25,7 @@ rounding: they resample each revolution in the angle domain from the tach (or th
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -176,6 +177,42 @@ def add_geometry_arguments(parser, sample_rate: bool = False, sample_rate_help: 
                         help="window length in pinion revolutions at the nominal speed, rounded to whole samples")
 
 
+class TachSettings(BaseModel):
+    """Where the synchronous features' revolutions come from (flags ``--tach``, ``--tach-harmonic``;
+    the same TOML keys); None: not set here (the MonitorConfig default: auto, harmonic 1)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    tach: Literal["auto", "channel", "derived", "none"] | None = Field(
+        None, description="auto (default): the tach channel when the stream has one, else derived from the "
+        "signal; channel: only the tach channel; derived: the shaft angle from a mesh harmonic's phase "
+        "(needs teeth and shaft speed); none: no tach",
+    )
+    tach_harmonic: int | None = Field(
+        None, ge=1, description="derived tach: the mesh harmonic followed (default: the strongest at each lock)")
+
+    @property
+    def tach_given(self) -> dict:
+        return {k: getattr(self, k) for k in TACH_FLAGS if getattr(self, k) is not None}
+
+
+TACH_FLAGS = {"tach": "--tach", "tach_harmonic": "--tach-harmonic"}
+
+
+def add_tach_arguments(parser) -> None:
+    """Add ``--tach {auto,channel,derived,none}`` and ``--tach-harmonic N`` (default None: not given)."""
+    group = parser.add_argument_group(
+        "speed and angle", "the revolutions of the tach-synchronous features (TSA, FM4, NA4, per tooth)"
+    )
+    group.add_argument("--tach", choices=["auto", "channel", "derived", "none"], default=None,
+                       help="auto (default): the stream's tach channel if it has one, else the tach derived from "
+                       "the vibration (the phase of a mesh harmonic, from --teeth and --shaft-hz); channel; "
+                       "derived; none")
+    group.add_argument("--tach-harmonic", type=int, default=None, metavar="N",
+                       help="derived tach: the mesh harmonic whose phase is followed (default: at each lock the "
+                       "strongest of the first five, by order^2 x SNR)")
+
+
 def geometry_settings(args) -> dict:
     """The geometry fields given on the command line (an argparse namespace), by settings name."""
-    return {k: getattr(args, k) for k in GEOMETRY_FLAGS if getattr(args, k, None) is not None}
+    return {k: getattr(args, k) for k in (*GEOMETRY_FLAGS, *TACH_FLAGS) if getattr(args, k, None) is not None}

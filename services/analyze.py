@@ -28,7 +28,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from schemas import keys
-from schemas.geometry import add_geometry_arguments, geometry_settings
+from schemas.geometry import add_geometry_arguments, add_tach_arguments, geometry_settings
 from services.record import MONITOR_METADATA_PREFIX
 from services.recording import RecordingError, RecordingReader, kind_of
 
@@ -234,6 +234,7 @@ def configure(parser) -> None:
                         help="a detector preset (as gearmon monitor --detector); --features/--charts/--learn and the "
                         "geometry flags override it")
     add_geometry_arguments(parser, sample_rate=True, sample_rate_help=STREAM_RATE_HELP)
+    add_tach_arguments(parser)
     parser.add_argument("--gearbox", default="*", metavar="PATTERN", help="gearboxes to analyse (default: all)")
     parser.add_argument("--json", action="store_true", help="print alarms as JSON lines (alarm schema); summary on stderr")
 

@@ -21,7 +21,7 @@ from typing import TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from schemas import keys
-from schemas.geometry import Geometry, GeometrySettings, window_samples
+from schemas.geometry import Geometry, GeometrySettings, TachSettings, window_samples
 from services.cli import UsageError
 from services.realism import Realism
 from services.session import DEFAULT_CONNECT, zenoh_config
@@ -120,7 +120,7 @@ def resolve_geometry(settings: GeometrySettings, data: dict, sample_rate: float 
     return {**data, **geometry.model_dump()}
 
 
-class MonitorNodeConfig(NodeConfig, GeometrySettings):
+class MonitorNodeConfig(NodeConfig, GeometrySettings, TachSettings):
     gearbox: str = Field("*", description="gearbox id or pattern (gb-*, *)")
     learn: int | None = Field(None, ge=2, description="phase I windows when no baseline is given (default 30)")
     baseline: Path | None = Field(None, description="baseline JSON file; skips phase I")
@@ -197,6 +197,7 @@ class MonitorNodeConfig(NodeConfig, GeometrySettings):
 
             data.update(load_detector(self.detector).monitor_fields())
         data = resolve_geometry(self, data, sample_rate, base)
+        data.update(self.tach_given)
         if self.features is not None:
             data["features"] = self.features
         if self.charts is not None:

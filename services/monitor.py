@@ -41,7 +41,7 @@ from pydantic import ValidationError
 
 from schemas import accel_chunk, keys
 from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
-from schemas.geometry import add_geometry_arguments
+from schemas.geometry import add_geometry_arguments, add_tach_arguments
 from services.config import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
 from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
@@ -65,6 +65,7 @@ STATE_SUFFIX = ".state.json"
 MAX_ROUTES = 100_000
 # Reasons a payload is refused, each counted as rejected_<reason> (ConditionMonitor's own reasons,
 # e.g. "shape", are added as they occur).
+_NO_PULSES = np.zeros(0, dtype=np.int64)
 REJECT_KINDS = ("undecodable", "oversize", "non_finite", "sample_rate", "stale", "tach")
 
 
@@ -85,6 +86,7 @@ def configure(parser) -> None:
                         "schemas/json/detector.schema.json): its features, charts, learn windows and signature; "
                         "--features/--charts/--learn and the geometry flags override it")
     add_geometry_arguments(parser, sample_rate=True, sample_rate_help=STREAM_RATE_HELP)
+    add_tach_arguments(parser)
     parser.add_argument("--state-dir", type=Path, default=None, metavar="DIR",
                         help=default_help(MonitorNodeConfig, "state_dir", "where baselines and chart states are saved"))
     parser.add_argument("--stale-after", type=float, default=None, metavar="S",
@@ -327,6 +329,8 @@ class GearboxStream:
                 mine = [p for p in self._pulses if start <= p < end]
                 self._pulses = [p for p in self._pulses if p >= end]
                 pulses = np.asarray(mine, dtype=np.int64)
+            elif self.counters["tach"]:  # the stream has a tach channel, with no pulse here
+                pulses = _NO_PULSES
             window_end = gap = rejected = None
             for event in self.monitor.push(start, samples, pulses):
                 if isinstance(event, FeatureEvent):

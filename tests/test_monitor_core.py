@@ -257,7 +257,7 @@ def test_a_given_baseline_monitors_from_the_first_window():
 
 def test_synchronous_features_without_a_tach_are_nan_and_not_charted():
     x, _ = _stream(6)
-    m = ConditionMonitor(MonitorConfig(features=["std", "fm4"], learn_windows=3))
+    m = ConditionMonitor(MonitorConfig(features=["std", "fm4"], learn_windows=3, tach="channel"))
     events = m.push(0, x)
     assert all(math.isnan(e.values["fm4"]) for e in _of(events, FeatureEvent))
     assert "fm4" in _of(events, BaselineEvent)[0].missing
