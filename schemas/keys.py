@@ -21,15 +21,27 @@ import re
 ROOT = "gearmon"
 NODE_PREFIX = f"{ROOT}/node"
 
-_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
-_PATTERN = re.compile(r"^(\*\*|\*|[A-Za-z0-9_.\-$*]{1,64})$")
+# The one rule of a gearbox id: one key chunk of 1-64 letters, digits, '_', '.', '-'. Python code
+# tests it with fullmatch only: re's '$' also matches before a trailing newline, so "gb1\n" would
+# pass a '^...$' match (and then fail every pydantic model, whose regex engine is strict).
+GEARBOX_ID_CHARS = r"[A-Za-z0-9_.\-]{1,64}"
+# The same rule for JSON Schema and pydantic's `pattern` (ECMA-262 and Rust regex: '$' is the end of
+# the text, no newline exception). Never used with Python's re.
+GEARBOX_ID_PATTERN = f"^{GEARBOX_ID_CHARS}$"
+_ID = re.compile(GEARBOX_ID_CHARS)
+_PATTERN = re.compile(r"\*\*|\*|[A-Za-z0-9_.\-$*]{1,64}")
 # Gearbox ids that would collide with the key space of the nodes themselves.
 _RESERVED = {"node"}
 
 
+def is_gearbox_id(gearbox: object) -> bool:
+    """Whether ``gearbox`` is a valid gearbox id (see check_gearbox_id)."""
+    return isinstance(gearbox, str) and _ID.fullmatch(gearbox) is not None and gearbox not in _RESERVED
+
+
 def check_gearbox_id(gearbox: str) -> str:
     """Return ``gearbox`` if it is a valid gearbox id (one key chunk of [A-Za-z0-9_.-]), else raise ValueError."""
-    if not _ID.match(gearbox) or gearbox in _RESERVED:
+    if not is_gearbox_id(gearbox):
         raise ValueError(
             f"gearbox id {gearbox!r} must be 1-64 characters of letters, digits, '_', '.', '-' "
             f"and not one of {sorted(_RESERVED)}"
@@ -39,7 +51,7 @@ def check_gearbox_id(gearbox: str) -> str:
 
 def gearbox_pattern(pattern: str) -> str:
     """Normalise a gearbox pattern to one zenoh key chunk: ``gb-*`` becomes ``gb-$*``."""
-    if not _PATTERN.match(pattern):
+    if not isinstance(pattern, str) or not _PATTERN.fullmatch(pattern):
         raise ValueError(
             f"gearbox pattern {pattern!r} must be one key chunk: an id, '*', or an id with '*' wildcards"
         )

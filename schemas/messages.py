@@ -14,9 +14,11 @@ schemas.generate``) and a test fails when they drift.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_serializer, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_serializer, field_validator
+
+from schemas.keys import GEARBOX_ID_PATTERN, check_gearbox_id
 
 SCHEMA_VERSION = 1
 
@@ -24,8 +26,9 @@ Direction = Literal["above", "below"]
 Transition = Literal["raised", "cleared"]
 Severity = Literal["warning", "alarm"]
 
-# A gearbox id is one key-expression chunk: no '/', no wildcard or reserved characters.
-GEARBOX_ID_PATTERN = r"^[A-Za-z0-9_.\-]{1,64}$"
+# A gearbox id is one key-expression chunk: no '/', no wildcard or reserved characters. The rule is
+# schemas.keys' (the pattern for the JSON Schema, the check itself for every message read).
+GearboxId = Annotated[str, Field(pattern=GEARBOX_ID_PATTERN), AfterValidator(check_gearbox_id)]
 
 
 class Message(BaseModel):
@@ -66,7 +69,7 @@ class AccelChunk(Message):
 class Tach(Message):
     """Tach pulses (one per pinion revolution) found in a block of samples of one gearbox."""
 
-    gearbox: str = Field(..., pattern=GEARBOX_ID_PATTERN)
+    gearbox: GearboxId = Field(...)
     sample_rate: float = Field(..., gt=0, description="Samples per second (Hz) of the accel stream.")
     block_start_index: int = Field(..., ge=0, description="First sample index covered by this message.")
     block_end_index: int = Field(..., ge=0, description="One past the last sample index covered.")
@@ -78,7 +81,7 @@ class Tach(Message):
 class FeatureSample(Message):
     """The features of one window of one gearbox."""
 
-    gearbox: str = Field(..., pattern=GEARBOX_ID_PATTERN)
+    gearbox: GearboxId = Field(...)
     window_index: int = Field(..., ge=0, description="Window number, counted from 0 at the stream start.")
     window_start_index: int = Field(..., ge=0, description="Sample index of the window's first sample.")
     window_start_s: float = Field(..., description="Sensor time (s) of the window's first sample.")
@@ -98,7 +101,7 @@ class FeatureSample(Message):
 class ChartPoint(Message):
     """One control-chart update (phase II) for one window of one gearbox."""
 
-    gearbox: str = Field(..., pattern=GEARBOX_ID_PATTERN)
+    gearbox: GearboxId = Field(...)
     chart: str = Field(..., description="Chart name as configured, e.g. 'ewma' or 'shewhart'.")
     feature: str = Field(..., description="Feature the chart watches, e.g. 'std'.")
     window_index: int = Field(..., ge=0)
@@ -129,7 +132,7 @@ class ChartPoint(Message):
 class Alarm(Message):
     """A chart going out of control (raised) or coming back (cleared). Published on transitions only."""
 
-    gearbox: str = Field(..., pattern=GEARBOX_ID_PATTERN)
+    gearbox: GearboxId = Field(...)
     chart: str
     feature: str
     window_index: int = Field(..., ge=0, description="Window at which the transition happened.")
@@ -171,7 +174,7 @@ NODE_COUNTERS = {
 class NodeStatus(Message):
     """Periodic health of a node for one gearbox. A sensor fault is distinct from a machine alarm."""
 
-    gearbox: str = Field(..., pattern=GEARBOX_ID_PATTERN)
+    gearbox: GearboxId = Field(...)
     node: str = Field(..., description="Node id (role and a unique suffix), e.g. 'monitor-3f2a'.")
     role: Literal["sim", "monitor", "record", "view", "replay"]
     state: Literal["starting", "running", "learning", "monitoring", "stopped"]
@@ -193,7 +196,7 @@ class NodeStatus(Message):
 class MonitorState(Message):
     """Answer of the ``gearmon/<gearbox>/state`` queryable and the monitor's saved state file."""
 
-    gearbox: str = Field(..., pattern=GEARBOX_ID_PATTERN)
+    gearbox: GearboxId = Field(...)
     node: str
     phase: Literal["learning", "monitoring"]
     baseline: dict[str, Any] | None = Field(None, description="The baseline (diagnostics.baseline.Baseline as JSON), once learned.")
@@ -212,7 +215,7 @@ class Source(Message):
     so that a recording says what made it. For the simulator: its whole configuration, from which
     the same run can be made again (the same seed gives the same samples)."""
 
-    gearbox: str = Field(..., pattern=GEARBOX_ID_PATTERN)
+    gearbox: GearboxId = Field(...)
     node: str = Field(..., description="Node id of the source, e.g. 'sim-3f2a'.")
     role: Literal["sim"] = Field(..., description="What the source is; 'sim': gearmon sim (gearmodel.gearbox.Gearbox).")
     gearmon_version: str = Field(..., description="Version of the gearmon package that produced the data.")

@@ -60,6 +60,8 @@ class Analysis:
     seconds: float  # wall time of the analysis
     truncated: bool
     stop_reason: str | None
+    # Messages on accel/tach keys whose gearbox id is not valid (schemas.keys): skipped, counted.
+    invalid_ids: int = 0
 
     def sensor_seconds(self) -> float:
         return sum(g.samples / g.sample_rate for g in self.gearboxes.values() if g.sample_rate)
@@ -110,6 +112,7 @@ def analyze(
     results: dict[str, GearboxAnalysis] = {}
     pending: dict[str, int] = {}
     started = time.perf_counter()
+    invalid_ids = 0
 
     def stream_for(gearbox: str) -> GearboxStream:
         stream = streams.get(gearbox)
@@ -142,12 +145,16 @@ def analyze(
 
     # What each topic is, decided once per topic: (kind, gearbox) to analyse, or None to skip.
     routes: dict[str, tuple[str, str] | None] = {}
+    invalid: set[str] = set()  # topics whose gearbox id is not valid
 
     def route(topic: str) -> tuple[str, str] | None:
         kind = kind_of(topic)
         if kind not in ("accel", "tach"):
             return None
         gearbox = keys.gearbox_of(topic)
+        if not keys.is_gearbox_id(gearbox):
+            invalid.add(topic)
+            return None
         if not wanted.includes(zenoh.KeyExpr(keys.accel(gearbox))):
             return None
         return kind, gearbox
@@ -156,6 +163,7 @@ def analyze(
         topic = message.topic
         where = routes[topic] if topic in routes else routes.setdefault(topic, route(topic))
         if where is None:
+            invalid_ids += topic in invalid
             continue
         kind, gearbox = where
         stream = streams.get(gearbox) or stream_for(gearbox)
@@ -179,7 +187,7 @@ def analyze(
         result.windows = stream.counters["windows"]
         result.samples = stream.counters["samples"]
         result.sample_rate = stream.sample_rate
-    return Analysis(results, seconds, reader.truncated, reader.stop_reason)
+    return Analysis(results, seconds, reader.truncated, reader.stop_reason, invalid_ids)
 
 
 def alarm_line(alarm) -> str:
@@ -211,6 +219,8 @@ def summary_lines(analysis: Analysis) -> list[str]:
     lines.append(f"analysed {sensor:.3f} s of signal in {analysis.seconds:.3f} s ({rate:.0f}x real time)")
     if analysis.truncated:
         lines.append(f"the recording is truncated ({analysis.stop_reason}); analysed what is readable")
+    if analysis.invalid_ids:
+        lines.append(f"skipped {analysis.invalid_ids} messages on keys whose gearbox id is not valid")
     if not analysis.gearboxes:
         lines.append("no acceleration channel in the recording")
     return lines
