@@ -50,10 +50,11 @@ from diagnostics.charts import ChartPoint, ChartSpec, ControlChart, CusumSpec, E
 from diagnostics.errors import DiagnosticsError, ParameterError, StateError
 from diagnostics.features import FEATURES
 from diagnostics.indicators import GEAR_INDICATORS, na4, residual_variance, tooth_sector_projection
+from diagnostics.sensor import SensorCheck, sensor_faults
 from diagnostics.signature import crack_signature_projection
 from diagnostics.synchronous import decompose, resample_revolutions, synchronous_average
 from diagnostics.tachless import TachlessTracker
-from diagnostics.windows import Gap, Windower
+from diagnostics.windows import INDEX_LIMIT, Gap, Windower, discontinuity
 from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ, PAPER_TEETH, PAPER_WINDOW, Geometry, window_samples
 
 TOOTH_RESIDUAL = "tooth_residual"
@@ -114,6 +115,10 @@ class MonitorConfig(BaseModel):
         "(default 0.25 for the first harmonic, 0.8 / (2 harmonic + 1) above).")
     shaft_orders: int = Field(1, ge=0, description="Low shaft orders removed from the residual signal.")
     sidebands: int = Field(1, ge=0, description="Sideband orders around each mesh harmonic removed from the difference signal.")
+    sensor: SensorCheck = Field(
+        default_factory=SensorCheck,
+        description="Sensor-fault checks of every window (diagnostics.sensor): a faulty window is neither learned nor charted.",
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -274,6 +279,18 @@ class GapEvent:
 
 
 @dataclass(frozen=True)
+class SensorFaultEvent:
+    """A window whose samples no working sensor makes (diagnostics.sensor): a flat line, clipping,
+    spikes. It comes just before the window's FeatureEvent, whose values are then all NaN: the
+    window is neither learned in phase I nor charted."""
+
+    window_index: int
+    start_sample: int
+    end_sample: int
+    faults: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class BaselineEvent:
     """Phase I is over: the baseline is designed and frozen. ``missing``: features left without one
     (not charted), with the reason."""
@@ -293,10 +310,11 @@ class RejectEvent:
     detail: str
 
 
-Event = FeatureEvent | ChartEvent | AlarmEvent | GapEvent | BaselineEvent | RejectEvent
+Event = FeatureEvent | ChartEvent | AlarmEvent | GapEvent | BaselineEvent | RejectEvent | SensorFaultEvent
 
 _COUNTERS = (
     "chunks", "samples", "windows", "gaps", "dropped_samples", "rejected", "rejected_samples", "alarms", "late_pulses",
+    "jumps", "sensor_fault_windows",
 )
 
 
@@ -304,6 +322,8 @@ def _check_chunk(first_index: Any, samples: Any, tach_indices: Any) -> tuple[str
     """The reason and detail for refusing a chunk, or None when it is good."""
     if isinstance(first_index, bool) or not isinstance(first_index, (int, np.integer)) or first_index < 0:
         return "index", f"first_index must be a non-negative integer, got {first_index!r}"
+    if int(first_index) + _length(samples) > INDEX_LIMIT:
+        return "index", f"the chunk at {first_index} ends past the largest sample index {INDEX_LIMIT}"
     if not isinstance(samples, np.ndarray):
         try:
             samples = np.asarray(samples)
@@ -318,7 +338,7 @@ def _check_chunk(first_index: Any, samples: Any, tach_indices: Any) -> tuple[str
         return "non-finite", f"{len(bad)} non-finite samples, the first at index {int(first_index) + int(bad[0])}"
     if tach_indices is not None:
         t = np.asarray(tach_indices)
-        if t.size and (t.ndim != 1 or t.dtype.kind not in "iu" or np.any(t < 0)):
+        if t.size and (t.ndim != 1 or t.dtype.kind not in "iu" or np.any(t < 0) or np.any(t > INDEX_LIMIT)):
             return "tach", "tach_indices must be a one-dimensional array of non-negative integer sample indices"
     return None
 
@@ -449,9 +469,14 @@ class ConditionMonitor:
         with np.errstate(all="ignore"):
             for item in self._windower.push(first_index, x, tach):
                 if isinstance(item, Gap):
-                    if item.got_index > item.expected_index:
+                    kind = discontinuity(item.expected_index, item.got_index)
+                    if kind == "gap":
                         # Whole windows that would have fitted from the dropped window's start.
                         self._skipped += (item.got_index - (item.expected_index - item.dropped)) // self.config.window
+                    elif kind == "jump":
+                        # A new stream: its windows are numbered on from the last one, not by an
+                        # index that may be anywhere in 0..2**63.
+                        self.counters["jumps"] += 1
                     self.counters["gaps"] += 1
                     self.counters["dropped_samples"] += item.dropped
                     events.append(GapEvent(item.expected_index, item.got_index, item.dropped))
@@ -463,8 +488,17 @@ class ConditionMonitor:
     def _window(self, window) -> list[Event]:
         self.counters["windows"] += 1
         window = replace(window, index=window.index + self._skipped) if self._skipped else window
-        values = self._features(window)
         end = window.end_sample
+        faults = sensor_faults(window.samples, self.config.sensor)
+        if faults:
+            # Not a measurement of the machine: no features, nothing learned or charted, and no
+            # revolution of it joins the synchronous average.
+            self.counters["sensor_fault_windows"] += 1
+            self._previous, self._last_revolution = None, -math.inf
+            nan = dict.fromkeys(self._names, float("nan"))
+            return [SensorFaultEvent(window.index, window.start_sample, end, faults),
+                    FeatureEvent(window.index, window.start_sample, end, nan, self.phase)]
+        values = self._features(window)
         events: list[Event] = [FeatureEvent(window.index, window.start_sample, end, values, self.phase)]
         if self.baseline is None:
             self._learn(values)
@@ -689,7 +723,7 @@ class ConditionMonitor:
             if state["baseline"] is not None:
                 monitor.baseline = Baseline.model_validate(state["baseline"])
             monitor._windower = Windower.from_state(state["windower"])
-            monitor.counters = {k: int(v) for k, v in state["counters"].items()}
+            monitor.counters = {**dict.fromkeys(_COUNTERS, 0), **{k: int(v) for k, v in state["counters"].items()}}
             monitor._learning = {n: [float(v) for v in vs] for n, vs in state["learning"].items()}
             monitor._learn_count = int(state["learn_count"])
             monitor._learn_tsas = [np.asarray(t, dtype=np.float64) for t in state["learn_tsas"]]

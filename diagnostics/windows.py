@@ -31,6 +31,35 @@ import numpy as np
 
 from schemas.geometry import PAPER_WINDOW, window_samples
 
+# The largest sample index there can be (sample indices and tach pulses are int64 on the wire).
+INDEX_LIMIT = 2**63 - 1
+# How far the sample index may jump and still be the same stream. Forward, up to MAX_GAP_SAMPLES
+# (38.7 h at 30.8 kHz) it is data lost in a gap; backward, up to MAX_LATE_SAMPLES (68 s at 30.8 kHz)
+# a late or duplicated chunk. Beyond either the index cannot be the continuation of the stream: the
+# sensor (or something on its key) started a new stream there, which is taken as it comes rather
+# than counted as lost data or refused as late for ever after (one chunk at 2**62 must not blind a
+# gearbox). A jump back to 0 is a restart.
+MAX_GAP_SAMPLES = 2**32
+MAX_LATE_SAMPLES = 2**21
+
+
+def discontinuity(expected: int, got: int) -> str:
+    """What a chunk starting at ``got`` is when the stream was expected to go on at ``expected``:
+    "none" (it goes on), "gap" (samples were lost), "late" (already past: a duplicate or a late
+    chunk), "restart" (back to 0) or "jump" (a new stream, see MAX_GAP_SAMPLES).
+
+    >>> [discontinuity(100, i) for i in (100, 400, 50, 0, 2**62)]
+    ['none', 'gap', 'late', 'restart', 'jump']
+    """
+    if got == expected:
+        return "none"
+    if got > expected:
+        return "gap" if got - expected <= MAX_GAP_SAMPLES else "jump"
+    if got == 0:
+        return "restart"
+    return "late" if expected - got <= MAX_LATE_SAMPLES else "jump"
+
+
 _NO_PULSES = np.zeros(0, dtype=np.int64)
 _NO_PULSES.flags.writeable = False  # shared by every window without pulses
 

@@ -1,0 +1,93 @@
+"""Sensor faults of one window: data no machine could have made, told apart from machine faults.
+
+A dead or broken accelerometer does not stop sending numbers: it sends a flat line (stuck at 0, or
+at a constant such as 9.81), a saturated signal (clipped at its full scale, e.g. +/-3e38), or sparse
+huge spikes (a loose connector, an electrical fault). Fed to the control charts, each of these
+raises machine alarms (a flat line's STD is 0, far below the lower limit; a saturated or spiky
+one's is huge). :func:`sensor_faults` names them, per window, so that the ConditionMonitor keeps
+such windows out of phase I and out of the charts and the node reports a sensor fault instead.
+
+The three checks, on the samples ``x`` of one window (n samples, steps ``d = diff(x)``):
+
+- **flat line**: at least ``flat_fraction`` of the steps are exactly zero. Sensor noise and
+  vibration make equal consecutive samples rare (a float32 noise of any useful level almost never
+  repeats a value); a stuck sensor repeats one value for ever.
+- **clipping**: at least ``clip_min_steps`` zero steps at the window's largest, or at its
+  smallest, value: a signal cut at its full scale stays there for consecutive samples, while a
+  vibration passes through its extreme (even a periodic one, whose every peak has the same value).
+- **spikes**: a sample further than ``spike_factor`` robust standard deviations (1.4826 times the
+  median absolute deviation) from the window's median while both its neighbours stay within a tenth
+  of that distance: out and back in one sample. The median and its deviation ignore a few huge
+  values and any DC offset (gravity). Size alone does not tell: the impacts of a large tooth crack
+  reach hundreds of robust standard deviations in the model (up to 840 at a 90 % crack), but a
+  mechanical response lasts several samples; an electrical glitch lasts one.
+
+The checks are exact comparisons and order statistics on the window alone: no baseline is needed,
+so they also guard phase I. Cost on a 2 800-sample window: one diff, one partial sort, a few
+counts (tens of microseconds).
+
+>>> import numpy as np
+>>> check = SensorCheck()
+>>> sensor_faults(np.full(2800, 9.81), check)
+('flat line at 9.81 (2799 of 2799 steps zero)',)
+>>> x = np.random.default_rng(0).normal(0.0, 0.08, 2800)
+>>> sensor_faults(x, check)
+()
+>>> x[1000] = 1e6
+>>> sensor_faults(x, check)[0].startswith("spikes")
+True
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class SensorCheck(BaseModel):
+    """Thresholds of the sensor-fault checks (see the module docstring)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    enabled: bool = Field(True, description="Check every window for sensor faults (off: every window is charted).")
+    flat_fraction: float = Field(0.5, gt=0.0, le=1.0, description="Share of zero steps that makes a flat line.")
+    clip_min_steps: int = Field(3, ge=1, description="Zero steps at the window's extreme value that make clipping.")
+    spike_factor: float = Field(100.0, gt=1.0, description="A sample this many robust standard deviations from the median is a spike.")
+
+
+def sensor_faults(x: np.ndarray, check: SensorCheck) -> tuple[str, ...]:
+    """The sensor faults of one window's samples ``x`` (float64, finite), as short reasons; () when
+    the window looks like a working sensor."""
+    n = len(x)
+    if not check.enabled or n < 2:
+        return ()
+    steps = np.abs(np.diff(x))
+    stuck = steps == 0.0
+    zero = int(np.count_nonzero(stuck))
+    top, bottom = float(x.max()), float(x.min())
+    at_rail = {} if top == bottom else {v: int(np.count_nonzero(stuck & (x[1:] == v))) for v in (top, bottom)}
+    # Stuck on one value, unless the zero steps are those of a signal cut at its rails.
+    if zero >= check.flat_fraction * (n - 1) and sum(at_rail.values()) < zero / 2:
+        values = x[1:][stuck]
+        return (f"flat line at {float(np.median(values)):.6g} ({zero} of {n - 1} steps zero)",)
+    faults = []
+    clipped = [f"{count} zero steps at {value:.6g}" for value, count in at_rail.items() if count >= check.clip_min_steps]
+    if clipped:
+        faults.append(f"clipping: {', '.join(clipped)}")
+    k = n // 2
+    median = float(np.partition(x, k)[k])
+    deviation = np.abs(x - median)
+    scale = 1.4826 * float(np.partition(deviation, k)[k])
+    if scale > 0.0:
+        limit = check.spike_factor * scale
+        far = np.flatnonzero(deviation > limit)
+        if far.size:
+            # A sample at the window's edge has one neighbour in it.
+            before = np.where(far > 0, deviation[np.maximum(far - 1, 0)], 0.0)
+            after = np.where(far < n - 1, deviation[np.minimum(far + 1, n - 1)], 0.0)
+            alone = (before < 0.1 * deviation[far]) & (after < 0.1 * deviation[far])
+            spikes = int(np.count_nonzero(alone))
+            if spikes:
+                faults.append(f"spikes: {spikes} single samples over {check.spike_factor:g} robust standard "
+                              f"deviations ({scale:.3g}) from the median {median:.6g}")
+    return tuple(faults)
