@@ -182,6 +182,11 @@ class NodeStatus(Message):
         False, description="True while the incoming data is bad (gaps, non-finite samples, undecodable payloads)."
     )
     faults: list[str] = Field(default_factory=list, description="Human-readable reasons for sensor_fault.")
+    node_faults: list[str] = Field(
+        default_factory=list,
+        description="Problems of the node itself, not of the data (e.g. a monitor that cannot save its state); "
+        "it goes on working.",
+    )
     counters: dict[str, int] = Field(
         default_factory=dict,
         description="Monotonic counters, e.g. chunks, samples, windows, alarms, rejected, gaps, missed_samples.",

@@ -260,14 +260,12 @@ def run(args) -> int:
                          "--learn/--features/--charts/--detector and the geometry flags")
     baseline = None
     if args.baseline is not None:
-        from diagnostics.baseline import Baseline
+        from services.config import read_baseline
 
         try:
-            baseline = Baseline.model_validate_json(args.baseline.read_text())
-        except OSError as exc:
-            raise UsageError(f"--baseline {args.baseline}: {exc.strerror or exc}") from None
-        except ValidationError as exc:
-            raise UsageError(f"--baseline {args.baseline}: not a baseline: {exc.errors()[0]['msg']}") from None
+            baseline = read_baseline(args.baseline)
+        except ValueError as exc:
+            raise UsageError(f"--baseline: {exc}") from None
     # A baseline brings the geometry it was learned with; flags that contradict it are refused.
     base = None if baseline is None else baseline.geometry
     try:

@@ -137,6 +137,11 @@ class MonitorNodeConfig(NodeConfig, GeometrySettings, TachSettings):
     status_period: float = Field(1.0, gt=0.0)
     save_period: float = Field(5.0, gt=0.0, description="wall seconds between state saves")
     stale_after: float = Field(3.0, gt=0.0, description="wall seconds without accel from a gearbox before its sensor fault 'stale'")
+    max_gearboxes: int = Field(256, ge=1, description="gearboxes watched at once; data of more is refused and counted")
+    evict_after: float = Field(
+        60.0, gt=0.0, description="wall seconds without accel after which a gearbox may be dropped: at once if it "
+        "never made a window, else when a new gearbox needs its place",
+    )
 
     @field_validator("gearbox")
     @classmethod
@@ -156,8 +161,8 @@ class MonitorNodeConfig(NodeConfig, GeometrySettings, TachSettings):
     def _learn_or_baseline(self):
         if self.learn is not None and self.baseline is not None:
             raise ValueError("give either learn or baseline, not both")
-        if self.baseline is not None and not self.baseline.is_file():
-            raise ValueError(f"baseline file {self.baseline} does not exist")
+        if self.baseline is not None:
+            read_baseline(self.baseline)  # one line saying what is wrong with the file
         config = self.monitor_config()  # the diagnostics settings must make a valid monitor
         if self.baseline is not None:
             from diagnostics.errors import GeometryError
@@ -171,16 +176,7 @@ class MonitorNodeConfig(NodeConfig, GeometrySettings, TachSettings):
     def load_baseline(self):
         """The --baseline file as a diagnostics.baseline.Baseline (None without one); a ValueError
         naming the file when it is no baseline."""
-        if self.baseline is None:
-            return None
-        from diagnostics.baseline import Baseline
-
-        try:
-            return Baseline.model_validate_json(self.baseline.read_text())
-        except OSError as exc:
-            raise ValueError(f"baseline file {self.baseline}: {exc.strerror or exc}") from None
-        except ValidationError as exc:
-            raise ValueError(f"baseline file {self.baseline}: not a baseline: {exc.errors()[0]['msg']}") from None
+        return None if self.baseline is None else read_baseline(self.baseline)
 
     def monitor_config(self, sample_rate: float | None = None, base: Geometry | None = None):
         """The diagnostics.monitor.MonitorConfig of every gearbox this node watches; ``sample_rate``:
@@ -205,6 +201,27 @@ class MonitorNodeConfig(NodeConfig, GeometrySettings, TachSettings):
         if self.learn is not None:
             data["learn_windows"] = self.learn
         return MonitorConfig.model_validate(data)
+
+
+def read_baseline(path: Path):
+    """The diagnostics.baseline.Baseline in a JSON file; ValueError with one line saying what is wrong."""
+    from diagnostics.baseline import Baseline
+
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read baseline file {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"baseline file {path} is not text (a JSON baseline, schemas/json/baseline.schema.json)") from None
+    if not text.strip():
+        raise ValueError(f"baseline file {path} is empty")
+    try:
+        return Baseline.model_validate_json(text)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        raise ValueError(f"baseline file {path} is not a baseline ({where + ': ' if where else ''}"
+                         f"{err['msg']}; schemas/json/baseline.schema.json)") from None
 
 
 class AlarmsConfig(NodeConfig):

@@ -25,6 +25,7 @@ not reported.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import json
 import math
@@ -39,6 +40,7 @@ import numpy as np
 import zenoh
 from pydantic import ValidationError
 
+from diagnostics.windows import INDEX_LIMIT, discontinuity
 from schemas import accel_chunk, keys
 from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
 from schemas.geometry import add_geometry_arguments, add_tach_arguments
@@ -47,8 +49,11 @@ from services.session import add_session_arguments, node_id, open_session, stop_
 
 # Largest chunk accepted, in samples (about 32 s at 30.8 kHz): bounds what one message can allocate.
 MAX_CHUNK_SAMPLES = 1_000_000
-# Pending tach pulses kept per gearbox while waiting for their samples.
+# Pending tach pulses kept per gearbox while waiting for their samples, checked before a message's
+# pulses are added; a tach message larger than MAX_TACH_BYTES is refused before it is parsed (at
+# ~20 bytes a pulse, 50 000 pulses: a 1 000 000-sample block with a shaft at 1 kHz).
 MAX_PENDING_PULSES = 10_000
+MAX_TACH_BYTES = 1_000_000
 FAULT_REASONS_KEPT = 5
 # Samples buffered between zenoh and the loop.
 INBOX = 4096
@@ -66,7 +71,7 @@ MAX_ROUTES = 100_000
 # Reasons a payload is refused, each counted as rejected_<reason> (ConditionMonitor's own reasons,
 # e.g. "shape", are added as they occur).
 _NO_PULSES = np.zeros(0, dtype=np.int64)
-REJECT_KINDS = ("undecodable", "oversize", "non_finite", "sample_rate", "stale", "tach")
+REJECT_KINDS = ("undecodable", "oversize", "non_finite", "sample_rate", "stale", "tach", "index")
 
 
 def configure(parser) -> None:
@@ -93,14 +98,49 @@ def configure(parser) -> None:
                         help=default_help(MonitorNodeConfig, "stale_after",
                                           "wall seconds without accel from a gearbox already seen before its "
                                           "sensor fault 'stale' (a dead sensor); cleared when data resumes"))
+    parser.add_argument("--max-gearboxes", type=int, default=None, metavar="N",
+                        help=default_help(MonitorNodeConfig, "max_gearboxes",
+                                          "gearboxes watched at once; the data of more is refused and counted "
+                                          "(gearboxes_refused in every status)"))
+    parser.add_argument("--evict-after", type=float, default=None, metavar="S",
+                        help=default_help(MonitorNodeConfig, "evict_after",
+                                          "wall seconds without accel after which a gearbox is dropped: at once if "
+                                          "it never made a window, else when a new gearbox needs its place"))
     add_session_arguments(parser)
     add_config_argument(parser)
 
 
 def _atomic_write(path: Path, text: str) -> None:
+    """Write ``path`` whole or not at all: through a temporary file, removed if the write fails."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def check_state_dir(path: Path | None) -> None:
+    """A state directory the monitor can write, created if missing; else UsageError, before any
+    connection is made."""
+    from services.cli import UsageError
+
+    if path is None:
+        return
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"state directory {path} is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"state directory {path} cannot be created: {exc.strerror or exc}") from None
+    probe = path / f".probe-{os.getpid()}{STATE_SUFFIX}.tmp"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"state directory {path} is not writable: {exc.strerror or exc}") from None
 
 
 class GearboxStream:
@@ -121,7 +161,8 @@ class GearboxStream:
         self.sample_rate: float | None = None
         self.counters = {
             "chunks": 0, "samples": 0, "windows": 0, "alarms": 0, "rejected": 0, "gaps": 0,
-            "missed_samples": 0, "stale": 0, "restarts": 0, "tach": 0, "silences": 0,
+            "missed_samples": 0, "stale": 0, "restarts": 0, "jumps": 0, "tach": 0, "silences": 0,
+            "sensor_fault_windows": 0, "far_pulses": 0,
             # rejections by reason (they add up to "rejected")
             **{f"rejected_{kind}": 0 for kind in REJECT_KINDS},
         }
@@ -141,9 +182,14 @@ class GearboxStream:
         self.fault_changed = False
         self._last_window = (0, 0)
         self.heard_at: float | None = None  # the node's clock when accel last arrived
+        self.seen_at: float | None = None  # the node's clock when the stream was made or last heard
         self.source_stopped = False  # the source said it stopped and sent nothing since
         self.silent = False  # no accel for the stale-after period: the sensor fault "stale"
         self._zeros = np.zeros(0, dtype=np.float32)
+        # Its input keys, declared to zenoh: an incoming sample whose key is declared skips matching
+        # against the session's hundreds of publishers (measured: the receive thread's cost per
+        # chunk falls from ~24 to ~9 us with 1 200 publishers).
+        self.declared: list = []
 
     # -- input ----------------------------------------------------------------------------------
 
@@ -163,7 +209,7 @@ class GearboxStream:
 
     def heard(self, now: float) -> None:
         """Accel arrived at ``now`` (the node's monotonic clock): the sensor is alive."""
-        self.heard_at = now
+        self.heard_at = self.seen_at = now
         self.silent = False
         self.source_stopped = False
 
@@ -195,14 +241,20 @@ class GearboxStream:
         return False
 
     def accept_tach(self, payload: bytes) -> None:
+        if len(payload) > MAX_TACH_BYTES:
+            self.reject("tach", f"oversize tach message of {len(payload)} bytes (at most {MAX_TACH_BYTES})")
+            return
         try:
             tach = Tach.model_validate_json(payload)
         except ValidationError as exc:
             self.reject("tach", f"bad tach payload: {exc.errors()[0]['msg']}")
             return
+        problem = _tach_problem(tach, len(self._pulses))
+        if problem is not None:
+            self.reject("tach", problem)
+            return
         self.counters["tach"] += 1
-        if len(self._pulses) < MAX_PENDING_PULSES:
-            self._pulses.extend(tach.pulse_indices)
+        self._pulses.extend(tach.pulse_indices)
 
     def accept_accel(self, payload: bytes) -> None:
         if len(payload) > accel_chunk.HEADER_SIZE + 4 * MAX_CHUNK_SAMPLES:
@@ -230,24 +282,31 @@ class GearboxStream:
         if not math.isfinite(chunk.samples.dot(self._zeros)):
             self.reject("non_finite", f"non-finite samples in the chunk at index {chunk.first_index}")
             return
+        first = chunk.first_index
+        if first + n > INDEX_LIMIT:
+            self.reject("index", f"the chunk at index {first} ends past the largest sample index {INDEX_LIMIT}")
+            return
         expected = self._next
-        if expected is not None and chunk.first_index != expected and chunk.first_index >= expected:
+        kind = "none" if expected is None else discontinuity(expected, first)
+        if kind == "late":
+            # A duplicate or a late, reordered chunk: its samples are already past.
+            self.counters["stale"] += 1
+            self.reject("stale", f"stale chunk at index {first}, expected {expected}")
+            return
+        if kind != "none":
             self._discontinuity = True
-        elif expected is not None and chunk.first_index == 0 and expected > 0:
-            self._discontinuity = True
-        if expected is not None and chunk.first_index != expected:
-            if chunk.first_index == 0:
-                self.counters["restarts"] += 1
-                self._fault("stream restarted at sample 0")
-            elif chunk.first_index < expected:
-                # A duplicate or a late, reordered chunk: its samples are already past.
-                self.counters["stale"] += 1
-                self.reject("stale", f"stale chunk at index {chunk.first_index}, expected {expected}")
-                return
-            else:
-                self.counters["gaps"] += 1
-                self.counters["missed_samples"] += chunk.first_index - expected
-                self._fault(f"gap of {chunk.first_index - expected} samples before index {chunk.first_index}")
+        if kind == "restart":
+            self.counters["restarts"] += 1
+            self._fault("stream restarted at sample 0")
+        elif kind == "gap":
+            self.counters["gaps"] += 1
+            self.counters["missed_samples"] += first - expected
+            self._fault(f"gap of {first - expected} samples before index {first}")
+        elif kind == "jump":
+            # Too far to be the same stream (diagnostics.windows.MAX_GAP_SAMPLES): a new one starts
+            # here, with the same baseline and charts; nothing is counted as missed.
+            self.counters["jumps"] += 1
+            self._fault(f"sample index jumped from {expected} to {first}: a new stream from there")
         self.counters["chunks"] += 1
         self.counters["samples"] += n
         self._pending.append((chunk.first_index, chunk.samples))
@@ -318,7 +377,9 @@ class GearboxStream:
         """Push what arrived into the ConditionMonitor; the messages its events make, as (topic,
         chart, message). Alarms come as models; features and chart points as a call that builds
         the model, so that the node can put a turn's alarms before it spends time on the rest."""
-        from diagnostics.monitor import AlarmEvent, BaselineEvent, ChartEvent, FeatureEvent, GapEvent, RejectEvent
+        from diagnostics.monitor import (
+            AlarmEvent, BaselineEvent, ChartEvent, FeatureEvent, GapEvent, RejectEvent, SensorFaultEvent,
+        )
 
         out = []
         fs = self.sample_rate or 1.0
@@ -326,8 +387,19 @@ class GearboxStream:
             end = start + len(samples)
             pulses = None
             if self._pulses:
-                mine = [p for p in self._pulses if start <= p < end]
-                self._pulses = [p for p in self._pulses if p >= end]
+                # Pulses wait for the samples of the next blocks at most: any further ahead (a tach
+                # message far in the future) would be scanned here at every push for ever.
+                horizon = end + MAX_CHUNK_SAMPLES
+                mine, later, far = [], [], 0
+                for p in self._pulses:
+                    if p >= horizon:
+                        far += 1
+                    elif p >= end:
+                        later.append(p)
+                    elif p >= start:
+                        mine.append(p)
+                self.counters["far_pulses"] += far
+                self._pulses = later
                 pulses = np.asarray(mine, dtype=np.int64)
             elif self.counters["tach"]:  # the stream has a tach channel, with no pulse here
                 pulses = _NO_PULSES
@@ -354,6 +426,10 @@ class GearboxStream:
                         ucl=event.ucl, lcl=event.lcl, direction=event.direction,
                         transition=event.transition, severity=event.severity,
                     )))
+                elif isinstance(event, SensorFaultEvent):
+                    # Comes before its window's FeatureEvent, which then does not clear the fault.
+                    self.counters["sensor_fault_windows"] += 1
+                    self._fault(f"sensor fault in window {event.window_index}: {'; '.join(event.faults)}")
                 elif isinstance(event, BaselineEvent):
                     out.append(("baseline", None, event))
                 elif isinstance(event, RejectEvent):
@@ -391,11 +467,14 @@ class GearboxStream:
 
     # -- reporting ------------------------------------------------------------------------------
 
-    def status(self) -> NodeStatus:
+    def status(self, node_counters: dict[str, int] | None = None, node_faults: list[str] | None = None) -> NodeStatus:
+        """The gearbox's status; ``node_counters`` and ``node_faults``: the node's own (the same in
+        every gearbox's status: ids refused, state not saved, ...)."""
         self.fault_changed = False
         return NodeStatus(
             gearbox=self.gearbox, node=self.node, role="monitor", state=self.monitor.phase,
-            sensor_fault=self.sensor_fault, faults=list(self.faults), counters=dict(self.counters),
+            sensor_fault=self.sensor_fault, faults=list(self.faults),
+            counters={**self.counters, **(node_counters or {})}, node_faults=list(node_faults or ()),
             last_index=None if self._next is None else self._next - 1, wall_time_s=time.time(),
         )
 
@@ -406,6 +485,21 @@ class GearboxStream:
             baseline=None if baseline is None else baseline.model_dump(mode="json"),
             monitor=self.monitor.state(), counters=dict(self.counters), source_stopped=self.source_stopped,
         )
+
+
+def _tach_problem(tach: Tach, pending: int) -> str | None:
+    """Why a tach message cannot be used, or None: its pulses must lie in its own block, the block
+    no longer than a chunk, and the pulses must fit beside the ``pending`` ones."""
+    start, end, pulses = tach.block_start_index, tach.block_end_index, tach.pulse_indices
+    if not start <= end <= INDEX_LIMIT:
+        return f"bad tach block [{start}, {end})"
+    if end - start > MAX_CHUNK_SAMPLES:
+        return f"tach block of {end - start} samples (at most {MAX_CHUNK_SAMPLES})"
+    if pulses and not (start <= min(pulses) and max(pulses) < end):
+        return f"tach pulses outside their block [{start}, {end})"
+    if pending + len(pulses) > MAX_PENDING_PULSES:
+        return f"{len(pulses)} tach pulses with {pending} waiting: more than {MAX_PENDING_PULSES}"
+    return None
 
 
 def _json_safe(extra: dict) -> dict:
@@ -427,15 +521,18 @@ class MonitorNode:
         self._publishers: dict[str, object] = {}
         # What each key is, decided once: (topic, stream), or None for a key of no interest.
         self._routes: dict[str, tuple[str, GearboxStream] | None] = {}
-        # The gearboxes' input keys, declared to zenoh: an incoming sample whose key is declared
-        # skips matching against the session's hundreds of publishers (measured: the receive
-        # thread's cost per chunk falls from ~24 to ~9 us with 1 200 publishers).
-        self._declared: list[zenoh.KeyExpr] = []
         # Features and chart points waiting for the end of the loop turn: (stream, publisher, build).
         self._outbox: list[tuple[GearboxStream, object, object]] = []
         # When the long-lived objects grew (a gearbox, a baseline): frozen a second later, see freeze().
         self._grown_at: float | None = None
         self.ignored_keys = 0
+        # The node's own counters, in every gearbox's status: data on keys whose gearbox id is not
+        # valid, data of new gearboxes refused because max_gearboxes are watched, gearboxes
+        # dropped after evict_after without data, state or baseline files that could not be written.
+        self.node_counters = {"invalid_ids": 0, "gearboxes_refused": 0, "gearboxes_evicted": 0, "save_errors": 0}
+        self.save_error: str | None = None  # why the last save failed, until one succeeds
+        self._refusals_said = 0.0  # the node's clock when refusals were last reported on stderr
+        self._evictable_at = 0.0  # no stream can be evicted before this time (a lower bound)
         self._order: list[str] = []  # gearboxes in the order first seen, for housekeeping
         self._cursor = -1
         self._baseline = None
@@ -465,8 +562,13 @@ class MonitorNode:
             keys.check_gearbox_id(gearbox)
         except ValueError as exc:
             self.ignored_keys += 1
+            self.node_counters["invalid_ids"] += 1
             if self.ignored_keys == 1:
                 self._say(f"ignoring data on keys with an invalid gearbox id: {exc}")
+            return None
+        if len(self.streams) >= self.config.max_gearboxes and not self._make_room(time.monotonic()):
+            self.node_counters["gearboxes_refused"] += 1
+            self._say_refusals(gearbox)
             return None
         from diagnostics.errors import DiagnosticsError
         from diagnostics.monitor import ConditionMonitor
@@ -488,24 +590,83 @@ class MonitorNode:
         stream = GearboxStream(gearbox, monitor, self.node, config_for_rate=self.config_for_rate)
         if saved is not None:
             stream.source_stopped = saved.source_stopped
-        if paths is not None and paths[0].exists() and monitor.counters:
-            saved_counters = json.loads(paths[0].read_text()).get("counters", {})
-            stream.counters.update({k: int(v) for k, v in saved_counters.items() if k in stream.counters})
+            stream.counters.update({k: int(v) for k, v in saved.counters.items() if k in stream.counters})
         self.streams[gearbox] = stream
         # Spread the gearboxes' status and save times over their periods.
         now, phase = time.monotonic(), (len(self._order) % 64) / 64
+        stream.seen_at = now
         self._grown_at = now
         stream.next_status = now + phase * self.config.status_period
         stream.next_save = now + (1 + phase) * self.config.save_period
         self._order.append(gearbox)
         # Declare every publisher of the gearbox now, before its data flows.
         g = gearbox
-        self._declared += [self.session.declare_keyexpr(keys.accel(g)), self.session.declare_keyexpr(keys.tach(g))]
+        stream.declared = [self.session.declare_keyexpr(keys.accel(g)), self.session.declare_keyexpr(keys.tach(g))]
         for key in [keys.feature(g), *(keys.chart(g, c) for c in monitor.config.chart_labels)]:
             self.publisher(key)
         for key in (keys.alarm(g), keys.status(g)):
             self.publisher(key, express=True)
         return stream
+
+    def _idle_since(self, stream: GearboxStream) -> float:
+        return stream.seen_at if stream.seen_at is not None else 0.0
+
+    def _make_room(self, now: float) -> bool:
+        """At max_gearboxes: evict the gearbox idle longest if it has been idle evict_after; whether
+        there is now room for one more."""
+        if now < self._evictable_at:
+            return False  # cheap under a flood of new ids: nothing can have become evictable yet
+        oldest = min(self.streams.values(), key=self._idle_since)
+        idle_since = self._idle_since(oldest)
+        if now - idle_since < self.config.evict_after:
+            self._evictable_at = idle_since + self.config.evict_after
+            return False
+        self.evict(oldest, f"no accel for {now - idle_since:.0f} s, its place taken by a new gearbox")
+        return True
+
+    def _say_refusals(self, gearbox: str) -> None:
+        now = time.monotonic()
+        if now - self._refusals_said >= 10.0:
+            self._refusals_said = now
+            self._say(f"refusing {gearbox!r} and any other new gearbox: {len(self.streams)} watched "
+                      f"(max_gearboxes {self.config.max_gearboxes}); "
+                      f"{self.node_counters['gearboxes_refused']} messages refused so far")
+
+    def evict(self, stream: GearboxStream, why: str) -> None:
+        """Stop watching a gearbox: its state saved (if it made a window), its keys and publishers
+        released. Data that comes again makes it anew (restored from the saved state)."""
+        g = stream.gearbox
+        if stream.pending:
+            self.process(stream)
+        self.save(stream)
+        del self.streams[g]
+        index = self._order.index(g)
+        self._order.pop(index)
+        if index <= self._cursor:
+            self._cursor -= 1
+        self._outbox = [item for item in self._outbox if item[0] is not stream]
+        prefix = f"{keys.ROOT}/{g}/"
+        for key in [k for k in self._routes if k.startswith(prefix)]:
+            del self._routes[key]
+        for key in [k for k in self._publishers if k.startswith(prefix)]:
+            with contextlib.suppress(Exception):
+                self._publishers.pop(key).undeclare()
+        for key_expr in stream.declared:
+            with contextlib.suppress(Exception):
+                self.session.undeclare(key_expr)
+        self.node_counters["gearboxes_evicted"] += 1
+        self._say(f"{g}: dropped ({why})")
+
+    def evict_idle(self, now: float) -> None:
+        """Drop the gearboxes that never made a window and have sent nothing for evict_after (one
+        chunk of a junk id, say): they hold memory and publishers and will not come back."""
+        if now < self._evictable_at:
+            return
+        for stream in list(self.streams.values()):
+            if stream.counters["windows"] == 0 and now - self._idle_since(stream) >= self.config.evict_after:
+                self.evict(stream, f"no accel for {now - self._idle_since(stream):.0f} s and no window ever")
+        if self.streams:
+            self._evictable_at = min(map(self._idle_since, self.streams.values())) + self.config.evict_after
 
     def restore_saved(self, now: float) -> list[str]:
         """At start: the stream of every gearbox this node watches that has a saved state, as if its
@@ -516,7 +677,17 @@ class MonitorNode:
             return []
         watched = zenoh.KeyExpr(keys.state(self.config.gearbox))
         restored = []
-        for path in sorted(d.glob(f"*{STATE_SUFFIX}")):
+
+        def modified(path: Path) -> float:
+            try:
+                return path.stat().st_mtime
+            except OSError:
+                return 0.0
+
+        # The most recently saved first, and no more than the node watches at once.
+        for path in sorted(d.glob(f"*{STATE_SUFFIX}"), key=modified, reverse=True):
+            if len(self.streams) >= self.config.max_gearboxes:
+                break
             gearbox = path.name[: -len(STATE_SUFFIX)]
             try:
                 if not watched.intersects(zenoh.KeyExpr(keys.state(keys.check_gearbox_id(gearbox)))):
@@ -588,15 +759,21 @@ class MonitorNode:
         outbox, which :meth:`send` empties at the end of the loop turn."""
         g = stream.gearbox
         outbox = self._outbox
+        transitions = False
         for topic, chart, message in messages:
             if topic == "alarm":
                 self.publisher(keys.alarm(g), express=True).put(message.model_dump_json())
+                transitions = True
             elif topic == "feature":
                 outbox.append((stream, self.publisher(keys.feature(g)), message))
             elif topic == "chart":
                 outbox.append((stream, self.publisher(keys.chart(g, chart)), message))
             elif topic == "baseline":
                 self.baseline_learned(stream, message)
+        if transitions:
+            # Saved at once, with the charts that made them: a monitor killed now and restarted
+            # knows which alarms are already out and does not raise them again.
+            self.save(stream)
         if stream.fault_changed:
             self.publish_status(stream)
 
@@ -620,7 +797,7 @@ class MonitorNode:
                   + ", ".join(f"{n} mu0 {f.mu0:.6g} sigma {f.sigma:.4g}" for n, f in b.features.items()))
         paths = self._paths(stream.gearbox)
         if paths is not None:
-            _atomic_write(paths[1], b.model_dump_json(indent=2))
+            self._write(paths[1], b.model_dump_json(indent=2))
             stream.next_save = 0.0  # the state too, at the next housekeeping turn
 
     def housekeeping(self, now: float, budget: int = 4) -> None:
@@ -630,14 +807,17 @@ class MonitorNode:
         for _ in range(min(budget, len(order))):
             self._cursor = (self._cursor + 1) % len(order)
             stream = self.streams[order[self._cursor]]
-            if now >= stream.next_status:
-                self.publish_status(stream)
-                stream.next_status = now + self.config.status_period
-            if now >= stream.next_save:
-                if stream.pending:
-                    self.process(stream)
-                self.save(stream)
-                stream.next_save = now + self.config.save_period
+            try:
+                if now >= stream.next_status:
+                    stream.next_status = now + self.config.status_period
+                    self.publish_status(stream)
+                if now >= stream.next_save:
+                    stream.next_save = now + self.config.save_period
+                    if stream.pending:
+                        self.process(stream)
+                    self.save(stream)
+            except Exception as exc:  # noqa: BLE001 - a node never dies on one gearbox's data
+                self.failed(stream, exc)
 
     def freeze(self, now: float) -> None:
         """Move the long-lived objects out of the garbage collector's sight once they stop growing
@@ -669,7 +849,10 @@ class MonitorNode:
         traceback.print_exc(file=sys.stderr)
         stream.counters["errors"] = stream.counters.get("errors", 0) + 1
         stream.reject("internal", f"internal error: {type(exc).__name__}: {exc}")
-        self.publish_status(stream)
+        try:
+            self.publish_status(stream)
+        except Exception:  # noqa: BLE001 - the status itself may be what failed
+            traceback.print_exc(file=sys.stderr)
 
     def watch(self, now: float) -> None:
         """The stale-data watchdog: a status at once for every gearbox whose sensor just went silent."""
@@ -679,12 +862,37 @@ class MonitorNode:
                 self.publish_status(stream)
 
     def publish_status(self, stream: GearboxStream) -> None:
-        self.publisher(keys.status(stream.gearbox), express=True).put(stream.status().model_dump_json())
+        faults = [] if self.save_error is None else [self.save_error]
+        status = stream.status(self.node_counters, faults)
+        self.publisher(keys.status(stream.gearbox), express=True).put(status.model_dump_json())
 
     def save(self, stream: GearboxStream) -> None:
+        """Save a gearbox's state, once it has made a window (a gearbox seen for one chunk leaves
+        no file behind to slow every restart)."""
         paths = self._paths(stream.gearbox)
-        if paths is not None:
-            _atomic_write(paths[0], stream.state().model_dump_json())
+        if paths is not None and stream.counters["windows"] > 0:
+            self._write(paths[0], stream.state().model_dump_json())
+
+    def _write(self, path: Path, text: str) -> None:
+        """Write a state or baseline file. A failure (a full, read-only or vanished state dir) is
+        the node's fault, not the data's: said once on stderr and in every status (node_faults,
+        counter save_errors) until a save succeeds again; monitoring and alarms go on."""
+        try:
+            _atomic_write(path, text)
+        except OSError as exc:
+            self.node_counters["save_errors"] += 1
+            error = f"state not saved: cannot write {path}: {exc.strerror or exc}"
+            if self.save_error is None:
+                self._say(f"{error} (monitoring goes on; said once until a save succeeds)")
+                self.save_error = error
+                for stream in self.streams.values():
+                    stream.next_status = 0.0  # every gearbox's status says so at once
+            return
+        if self.save_error is not None:
+            self._say(f"state saved again ({path}) after {self.node_counters['save_errors']} failed writes")
+            self.save_error = None
+            for stream in self.streams.values():
+                stream.next_status = 0.0
 
     def answer(self, query) -> None:
         """Reply to a state query with every watched gearbox it names."""
@@ -729,6 +937,7 @@ def main(config: MonitorNodeConfig, stop: threading.Event | None = None) -> int:
             monitor.housekeeping(now)
             if now >= next_watch:
                 monitor.watch(now)
+                monitor.evict_idle(now)
                 monitor.freeze(now)
                 next_watch = now + min(0.25, config.stale_after / 4)
             monitor.send()
@@ -739,9 +948,11 @@ def main(config: MonitorNodeConfig, stop: threading.Event | None = None) -> int:
         for stream in monitor.streams.values():
             monitor.save(stream)
             monitor.publish_status(stream)
+        refused = {k: v for k, v in monitor.node_counters.items() if v}
         monitor._say(
             "stopped; " + ", ".join(f"{g}: {s.counters['windows']} windows, {s.counters['alarms']} alarms"
                                     for g, s in monitor.streams.items())
+            + (f"; node: {', '.join(f'{k} {v}' for k, v in refused.items())}" if refused else "")
         )
         queries.undeclare()
         inbox.undeclare()
@@ -750,4 +961,6 @@ def main(config: MonitorNodeConfig, stop: threading.Event | None = None) -> int:
 
 
 def run(args) -> int:
-    return main(load(MonitorNodeConfig, args, "monitor"), stop_event_on_signals())
+    config = load(MonitorNodeConfig, args, "monitor")
+    check_state_dir(config.state_dir)  # before any connection: a bad one is a usage error at once
+    return main(config, stop_event_on_signals())
