@@ -104,8 +104,8 @@ def test_a_newline_in_a_key_is_refused_and_counted_by_every_live_node_and_offlin
             sent = 0
             for bad in ["x\n", "gb1\n", "node"]:
                 for _ in range(3):
-                    session.put(f"gearmon/{bad}/accel", bad_chunk)
-                    session.put(f"gearmon/{bad}/tach", tach)
+                    session.put(f"gearmon/{bad}/accel", bad_chunk, congestion_control=zenoh.CongestionControl.BLOCK)
+                    session.put(f"gearmon/{bad}/tach", tach, congestion_control=zenoh.CongestionControl.BLOCK)
                     sent += 2
                 session.put(f"gearmon/{bad}/status", b"{}")
             put_good(LEARN + 3)
