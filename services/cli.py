@@ -49,6 +49,17 @@ class UsageError(Exception):
     """A bad argument found after parsing (a value out of range, an unwritable path)."""
 
 
+def make_directory(path, what: str) -> None:
+    """Create the directory ``path`` (and its parents) if it is missing; UsageError naming ``what``
+    (the flag, e.g. "--out") when it is a file or cannot be created."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{what} {path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"{what} {path}: cannot create the directory ({exc.strerror or exc})") from None
+
+
 def _top_level_help() -> str:
     width = max(len(name) for name in COMMANDS)
     lines = [

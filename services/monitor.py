@@ -125,22 +125,17 @@ def _atomic_write(path: Path, text: str) -> None:
 def check_state_dir(path: Path | None) -> None:
     """A state directory the monitor can write, created if missing; else UsageError, before any
     connection is made."""
-    from services.cli import UsageError
+    from services.cli import UsageError, make_directory
 
     if path is None:
         return
-    if path.exists() and not path.is_dir():
-        raise UsageError(f"state directory {path} is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"state directory {path} cannot be created: {exc.strerror or exc}") from None
+    make_directory(path, "--state-dir")
     probe = path / f".probe-{os.getpid()}{STATE_SUFFIX}.tmp"
     try:
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise UsageError(f"state directory {path} is not writable: {exc.strerror or exc}") from None
+        raise UsageError(f"--state-dir {path} is not writable: {exc.strerror or exc}") from None
 
 
 class GearboxStream:

@@ -20,7 +20,7 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from services.cli import UsageError
+from services.cli import UsageError, make_directory
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -43,12 +43,7 @@ def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
     out = args.out
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--out {out}: cannot create the directory ({exc.strerror})") from None
+    make_directory(out, "--out")
     if args.quick:
         config = StudyConfig.quick_sizes(out, seed=args.seed, runs=args.runs, progress=not args.no_progress)
     else:

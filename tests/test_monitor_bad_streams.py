@@ -13,6 +13,7 @@ to `gearmon monitor` processes:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -115,41 +116,49 @@ def router(port: int, tmp_path: Path) -> Node:
     return node
 
 
-def test_a_flood_of_far_future_tach_pulses_is_refused_or_dropped_not_kept(tmp_path):
+@contextlib.contextmanager
+def charting(tmp_path: Path, *extra: str):
+    """A router, a monitor (``extra`` flags) and the test's gearbox g1, its baseline learned and 5
+    windows charted: (port, session, gearbox, monitor)."""
     port = free_port()
     with router(port, tmp_path):
-        monitor = start_monitor(port, tmp_path)
+        monitor = start_monitor(port, tmp_path, *extra, name="monitor-1")
         with zenoh.open(client_config(port)) as session:
             monitor_up(session, monitor)
             g = Gearbox(session)
             assert wait_for(lambda: g.accel.matching_status.matching and g.tach.matching_status.matching, 30)
             g.good(LEARN + 5)
-            assert wait_for(lambda: g.status() is not None and g.status().state == "monitoring", 30), monitor.stderr()
-            far = 10**15  # 18 bytes a pulse in JSON
+            assert wait_for(lambda: len(g.charts) >= 5, 30), monitor.stderr()
+            yield port, session, g, monitor
 
-            def tach(start: int, end: int, pulses) -> bytes:
-                return json.dumps({"schema_version": 1, "gearbox": "g1", "sample_rate": FS, "block_start_index": start,
-                                   "block_end_index": end, "pulse_indices": list(pulses)}).encode()
 
-            # The message of the report: 1 000 000 pulses far in the future, 18 MB, in one valid message.
-            flood = tach(0, 2**62, range(far, far + 10**6))
-            assert len(flood) > 17_000_000
-            g.tach.put(flood)
-            # The largest a message may be: as many far pulses as may wait, in a block of its own.
-            g.tach.put(tach(far, far + 10**6, range(far, far + 10**6, 100)))  # 10 000 pulses
-            g.tach.put(tach(far, far + 10**6, range(far, far + 10**6, 100)))  # the cap is full: refused
-            # Pulses outside their own block, and past int64.
-            g.tach.put(tach(0, 100, [500]))
-            g.tach.put(tach(2**63 - 10, 2**63 + 10, [2**63]))
-            g.good(5)
-            assert wait_for(lambda: g.counter("far_pulses") == 10_000, 30), (g.status(), monitor.stderr())
-            assert g.counter("rejected_tach") == 4
-            cpu0, t0 = cpu_seconds(monitor.pid), time.monotonic()
-            g.good(30)
-            last = g.next - 1
-            assert wait_for(lambda: g.status().last_index == last, 30)
-            cores = (cpu_seconds(monitor.pid) - cpu0) / (time.monotonic() - t0)
-            faults = [f for s in g.statuses for f in s.faults if "tach" in f]
+def test_a_flood_of_far_future_tach_pulses_is_refused_or_dropped_not_kept(tmp_path):
+    with charting(tmp_path) as (_, session, g, monitor):
+        far = 10**15  # 18 bytes a pulse in JSON
+
+        def tach(start: int, end: int, pulses) -> bytes:
+            return json.dumps({"schema_version": 1, "gearbox": "g1", "sample_rate": FS, "block_start_index": start,
+                               "block_end_index": end, "pulse_indices": list(pulses)}).encode()
+
+        # The message of the report: 1 000 000 pulses far in the future, 18 MB, in one valid message.
+        flood = tach(0, 2**62, range(far, far + 10**6))
+        assert len(flood) > 17_000_000
+        g.tach.put(flood)
+        # The largest a message may be: as many far pulses as may wait, in a block of its own.
+        g.tach.put(tach(far, far + 10**6, range(far, far + 10**6, 100)))  # 10 000 pulses
+        g.tach.put(tach(far, far + 10**6, range(far, far + 10**6, 100)))  # the cap is full: refused
+        # Pulses outside their own block, and past int64.
+        g.tach.put(tach(0, 100, [500]))
+        g.tach.put(tach(2**63 - 10, 2**63 + 10, [2**63]))
+        g.good(5)
+        assert wait_for(lambda: g.counter("far_pulses") == 10_000, 30), (g.status(), monitor.stderr())
+        assert g.counter("rejected_tach") == 4
+        cpu0, t0 = cpu_seconds(monitor.pid), time.monotonic()
+        g.good(30)
+        last = g.next - 1
+        assert wait_for(lambda: g.status().last_index == last, 30)
+        cores = (cpu_seconds(monitor.pid) - cpu0) / (time.monotonic() - t0)
+        faults = [f for s in g.statuses for f in s.faults if "tach" in f]
         assert monitor.stop() == 0, monitor.stderr()
     assert "Traceback" not in monitor.stderr(), monitor.stderr()
     assert any("oversize tach message" in f for f in faults) and any("outside their block" in f for f in faults)
@@ -159,47 +168,39 @@ def test_a_flood_of_far_future_tach_pulses_is_refused_or_dropped_not_kept(tmp_pa
 
 
 def test_a_jump_of_the_sample_index_resynchronises_with_the_same_baseline_across_a_restart(tmp_path):
-    port = free_port()
-    with router(port, tmp_path):
-        first = start_monitor(port, tmp_path, name="monitor-1")
-        with zenoh.open(client_config(port)) as session:
-            monitor_up(session, first)
-            g = Gearbox(session)
-            assert wait_for(lambda: g.accel.matching_status.matching, 30)
-            g.good(LEARN + 10)
-            assert wait_for(lambda: len(g.charts) >= 10, 30), first.stderr()
-            baseline = json.loads((tmp_path / "state" / "g1.baseline.json").read_text())
-            # One chunk far ahead, then the good stream goes on where it was.
-            g.put(2**62, g.rng.normal(0.0, 0.08, CHUNK))
-            charted = len(g.charts)
-            g.good(10)
-            assert wait_for(lambda: len(g.charts) >= charted + 8, 30), (g.status(), first.stderr())
-            s = g.status()
-            assert wait_for(lambda: g.counter("jumps") == 2, 10), g.status()
-            s = g.status()
-            assert s.counters["rejected_stale"] == 0 and s.counters["missed_samples"] == 0, s.counters
-            after_jump = g.charts[charted:]
-            # The same charts go on: the centre line is the baseline's, window numbers keep rising.
-            assert {p.cl for p in after_jump} == {baseline["features"]["std"]["mu0"]}
-            indices = [p.window_index for p in g.charts]
-            assert indices == sorted(indices) and len(set(indices)) == len(indices)
-            assert max(indices) < 10**6  # numbered on, not by the index 2**62
+    with charting(tmp_path) as (port, session, g, first):
+        baseline = json.loads((tmp_path / "state" / "g1.baseline.json").read_text())
+        # One chunk far ahead, then the good stream goes on where it was.
+        g.put(2**62, g.rng.normal(0.0, 0.08, CHUNK))
+        charted = len(g.charts)
+        g.good(10)
+        assert wait_for(lambda: len(g.charts) >= charted + 8, 30), (g.status(), first.stderr())
+        s = g.status()
+        assert wait_for(lambda: g.counter("jumps") == 2, 10), g.status()
+        s = g.status()
+        assert s.counters["rejected_stale"] == 0 and s.counters["missed_samples"] == 0, s.counters
+        after_jump = g.charts[charted:]
+        # The same charts go on: the centre line is the baseline's, window numbers keep rising.
+        assert {p.cl for p in after_jump} == {baseline["features"]["std"]["mu0"]}
+        indices = [p.window_index for p in g.charts]
+        assert indices == sorted(indices) and len(set(indices)) == len(indices)
+        assert max(indices) < 10**6  # numbered on, not by the index 2**62
 
-            # Now the monitor goes down right after such a chunk: its saved state expects 2**62 + 308.
-            g.put(2**62, g.rng.normal(0.0, 0.08, CHUNK))
-            assert wait_for(lambda: g.counter("jumps") == 3 and g.status().last_index == 2**62 + CHUNK - 1, 30)
-            before = {str(r.ok.key_expr) for r in session.liveliness().get("gearmon/node/monitor/*", timeout=1.0) if r.ok}
-            assert first.stop() == 0, first.stderr()
-            saved = json.loads((tmp_path / "state" / "g1.state.json").read_text())
-            assert saved["monitor"]["windower"]["start"] >= 2**62
-            second = start_monitor(port, tmp_path, name="monitor-2")
-            monitor_up(session, second, before)
-            charted = len(g.charts)
-            g.good(10)
-            assert wait_for(lambda: len(g.charts) >= charted + 8, 30), (g.status(), second.stderr())
-            assert g.counter("jumps") == 4 and g.counter("rejected_stale") == 0, g.status()
-            assert {p.cl for p in g.charts[charted:]} == {baseline["features"]["std"]["mu0"]}
-            assert g.status().counters["missed_samples"] < 2**32
+        # Now the monitor goes down right after such a chunk: its saved state expects 2**62 + 308.
+        g.put(2**62, g.rng.normal(0.0, 0.08, CHUNK))
+        assert wait_for(lambda: g.counter("jumps") == 3 and g.status().last_index == 2**62 + CHUNK - 1, 30)
+        before = {str(r.ok.key_expr) for r in session.liveliness().get("gearmon/node/monitor/*", timeout=1.0) if r.ok}
+        assert first.stop() == 0, first.stderr()
+        saved = json.loads((tmp_path / "state" / "g1.state.json").read_text())
+        assert saved["monitor"]["windower"]["start"] >= 2**62
+        second = start_monitor(port, tmp_path, name="monitor-2")
+        monitor_up(session, second, before)
+        charted = len(g.charts)
+        g.good(10)
+        assert wait_for(lambda: len(g.charts) >= charted + 8, 30), (g.status(), second.stderr())
+        assert g.counter("jumps") == 4 and g.counter("rejected_stale") == 0, g.status()
+        assert {p.cl for p in g.charts[charted:]} == {baseline["features"]["std"]["mu0"]}
+        assert g.status().counters["missed_samples"] < 2**32
         assert second.stop() == 0, second.stderr()
     assert "resumed from" in second.stderr() and "baseline learned" not in second.stderr()
     for node in (first, second):
@@ -209,47 +210,39 @@ def test_a_jump_of_the_sample_index_resynchronises_with_the_same_baseline_across
 
 
 def test_thousands_of_new_gearbox_ids_are_capped_counted_and_evicted_and_leave_no_state(tmp_path):
-    port = free_port()
     cap, junk = 50, 3000
-    with router(port, tmp_path):
-        first = start_monitor(port, tmp_path, "--max-gearboxes", str(cap), "--evict-after", "2", name="monitor-1")
-        with zenoh.open(client_config(port)) as session:
-            monitor_up(session, first)
-            g = Gearbox(session)
-            assert wait_for(lambda: g.accel.matching_status.matching, 30)
-            g.good(LEARN + 5)
-            assert wait_for(lambda: len(g.charts) >= 5, 30), first.stderr()
-            rss_before = rss_mb(first.pid)
-            chunk = accel_chunk.encode(0, FS, 0.0, np.zeros(CHUNK, "<f4") + 0.01)
-            started = time.monotonic()
-            for i in range(junk):
-                session.put(f"gearmon/junk-{i}/accel", chunk, congestion_control=zenoh.CongestionControl.BLOCK)
-                if i % 100 == 99:
-                    g.good(0.11)  # the good stream goes on between them: one chunk each time
-            g.good(5)
-            last = g.next - 1
-            assert wait_for(lambda: g.status().last_index == last, 30), g.status()
-            lag = time.monotonic() - started
-            # Every junk id was either refused at once or made a stream that is dropped once idle.
-            assert wait_for(lambda: g.counter("gearboxes_refused") + g.counter("gearboxes_evicted") == junk, 30), \
-                {k: v for k, v in g.status().counters.items() if "gearbox" in k}
-            rss_after = rss_mb(first.pid)
-            assert g.counter("gearboxes_refused") >= junk - 2 * cap
-            assert not any("stale" in f for s in g.statuses for f in s.faults)
-            g.good(5)
-            assert wait_for(lambda: g.status().last_index == g.next - 1, 30)
-            before = {str(r.ok.key_expr) for r in session.liveliness().get("gearmon/node/monitor/*", timeout=1.0) if r.ok}
-            assert first.stop() == 0, first.stderr()
-            files = sorted(p.name for p in (tmp_path / "state").iterdir())
-            assert files == ["g1.baseline.json", "g1.state.json"], files[:10]
-            # A restart reads one gearbox and picks up the good stream again.
-            t0 = time.monotonic()
-            second = start_monitor(port, tmp_path, "--max-gearboxes", str(cap), name="monitor-2")
-            monitor_up(session, second, before)
-            restart_s = time.monotonic() - t0
-            charted = len(g.charts)
-            g.good(5)
-            assert wait_for(lambda: len(g.charts) >= charted + 4, 30), second.stderr()
+    with charting(tmp_path, "--max-gearboxes", str(cap), "--evict-after", "2") as (port, session, g, first):
+        rss_before = rss_mb(first.pid)
+        chunk = accel_chunk.encode(0, FS, 0.0, np.zeros(CHUNK, "<f4") + 0.01)
+        started = time.monotonic()
+        for i in range(junk):
+            session.put(f"gearmon/junk-{i}/accel", chunk, congestion_control=zenoh.CongestionControl.BLOCK)
+            if i % 100 == 99:
+                g.good(0.11)  # the good stream goes on between them: one chunk each time
+        g.good(5)
+        last = g.next - 1
+        assert wait_for(lambda: g.status().last_index == last, 30), g.status()
+        lag = time.monotonic() - started
+        # Every junk id was either refused at once or made a stream that is dropped once idle.
+        assert wait_for(lambda: g.counter("gearboxes_refused") + g.counter("gearboxes_evicted") == junk, 30), \
+            {k: v for k, v in g.status().counters.items() if "gearbox" in k}
+        rss_after = rss_mb(first.pid)
+        assert g.counter("gearboxes_refused") >= junk - 2 * cap
+        assert not any("stale" in f for s in g.statuses for f in s.faults)
+        g.good(5)
+        assert wait_for(lambda: g.status().last_index == g.next - 1, 30)
+        before = {str(r.ok.key_expr) for r in session.liveliness().get("gearmon/node/monitor/*", timeout=1.0) if r.ok}
+        assert first.stop() == 0, first.stderr()
+        files = sorted(p.name for p in (tmp_path / "state").iterdir())
+        assert files == ["g1.baseline.json", "g1.state.json"], files[:10]
+        # A restart reads one gearbox and picks up the good stream again.
+        t0 = time.monotonic()
+        second = start_monitor(port, tmp_path, "--max-gearboxes", str(cap), name="monitor-2")
+        monitor_up(session, second, before)
+        restart_s = time.monotonic() - t0
+        charted = len(g.charts)
+        g.good(5)
+        assert wait_for(lambda: len(g.charts) >= charted + 4, 30), second.stderr()
         assert second.stop() == 0, second.stderr()
     refusing = [line for line in first.stderr().splitlines() if "refusing" in line]
     assert 1 <= len(refusing) <= 3, refusing  # said once in 10 s, not per message
@@ -276,37 +269,29 @@ def spikes(n, rng):
 
 
 def test_a_dead_sensor_is_a_sensor_fault_and_raises_no_machine_alarm(tmp_path):
-    port = free_port()
     dead = {"flat line at 0": stuck(0.0), "flat line at 9.81": stuck(9.81), "clipping": saturated, "spikes": spikes}
     seen: dict[str, list[str]] = {}
     dead_ranges: list[tuple[int, int]] = []
-    with router(port, tmp_path):
-        monitor = start_monitor(port, tmp_path)
-        with zenoh.open(client_config(port)) as session:
-            monitor_up(session, monitor)
-            g = Gearbox(session)
-            assert wait_for(lambda: g.accel.matching_status.matching, 30)
-            g.good(LEARN + 5)
-            assert wait_for(lambda: len(g.charts) >= 5, 30), monitor.stderr()
-            for kind, make in dead.items():
-                # The sensor dies at a window boundary (a window half good, half dead is left out: it
-                # may or may not look dead, see docs/reliability.md).
-                g.align()
-                last = g.next - 1
-                assert wait_for(lambda: g.status().last_index == last, 30)
-                charted = len(g.charts)
-                dead_from = g.next
-                g.samples(make, 10)
-                dead_ranges.append((dead_from, g.next))
-                assert wait_for(lambda: g.status().sensor_fault and any(kind in f for f in g.status().faults), 30), \
-                    (kind, g.status())
-                seen[kind] = [f for f in g.status().faults if kind in f]
-                assert len(g.charts) == charted  # not one window of it charted
-                g.good(3)  # the sensor comes back: the fault clears after a full good window
-                last = g.next - 1
-                assert wait_for(lambda: g.status().last_index == last and not g.status().sensor_fault, 30), \
-                    (kind, g.status())
-            counters = g.status().counters
+    with charting(tmp_path) as (_, session, g, monitor):
+        for kind, make in dead.items():
+            # The sensor dies at a window boundary (a window half good, half dead is left out: it
+            # may or may not look dead, see docs/reliability.md).
+            g.align()
+            last = g.next - 1
+            assert wait_for(lambda: g.status().last_index == last, 30)
+            charted = len(g.charts)
+            dead_from = g.next
+            g.samples(make, 10)
+            dead_ranges.append((dead_from, g.next))
+            assert wait_for(lambda: g.status().sensor_fault and any(kind in f for f in g.status().faults), 30), \
+                (kind, g.status())
+            seen[kind] = [f for f in g.status().faults if kind in f]
+            assert len(g.charts) == charted  # not one window of it charted
+            g.good(3)  # the sensor comes back: the fault clears after a full good window
+            last = g.next - 1
+            assert wait_for(lambda: g.status().last_index == last and not g.status().sensor_fault, 30), \
+                (kind, g.status())
+        counters = g.status().counters
         assert monitor.stop() == 0, monitor.stderr()
     # No machine alarm from a dead window (the healthy ones are charted as ever, false alarms of a
     # 10-window baseline included).

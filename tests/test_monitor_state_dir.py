@@ -59,7 +59,7 @@ def test_a_state_dir_that_is_a_file_or_under_one_is_one_line_and_exit_2(tmp_path
     afile = tmp_path / "state"
     afile.write_text("not a directory")
     one_line(run_gearmon(["monitor", "--state-dir", str(afile), *nowhere()], tmp_path), str(afile), "not a directory")
-    one_line(run_gearmon(["monitor", "--state-dir", str(afile / "sub"), *nowhere()], tmp_path), "cannot be created")
+    one_line(run_gearmon(["monitor", "--state-dir", str(afile / "sub"), *nowhere()], tmp_path), "cannot create the directory")
     settings = tmp_path / "gearmon.toml"
     settings.write_text(f'[monitor]\nstate_dir = "{afile}"\n')
     one_line(run_gearmon(["monitor", "--config", str(settings), *nowhere()], tmp_path), "not a directory")
