@@ -1,20 +1,33 @@
-"""Run the diagnostics offline on a recorded MCAP file, as fast as the machine allows.
+"""Run the diagnostics offline on a recording or a measurement file, as fast as the machine allows.
 
-Reads the acceleration (and tach) channels of the recording and feeds them, in recorded order,
+FILE is a gearmon MCAP recording or a measurement file: CSV (.csv, .csv.gz, .txt, .tsv), WAV, NumPy
+(.npy, .npz) or MATLAB (.mat, v5 to v7.3) -- docs/measurements.md. Its samples go, in order,
 through the same per-gearbox stream the monitor node uses (services.monitor.GearboxStream around
-diagnostics.monitor.ConditionMonitor): the same windows, features, charts and alarms as live, with
-no Zenoh in between. Prints each alarm transition and a summary per gearbox; --json prints the
-alarms as JSON lines in the alarm schema (schemas/json/alarm.schema.json) and the summary on stderr.
+diagnostics.monitor.ConditionMonitor), in the same binary chunks `gearmon ingest` publishes: the
+same windows, features, charts and alarms as live, to the window, with no Zenoh in between. Prints
+each alarm transition and a summary per gearbox; --json prints the alarms as JSON lines in the
+alarm schema (schemas/json/alarm.schema.json) and the summary on stderr.
 
-Which baseline: --baseline FILE (as `gearmon monitor --baseline FILE`); --from-recording takes the
-monitor configuration and baseline stored in the recording's metadata by the recorder (the state
-the live monitor reported); otherwise phase I learns it from the first --learn windows of the
-recording, as a monitor started with the stream would.
+A measurement file: each --channel is its own stream, the gearbox --gearbox ID (default: the file's
+stem) for one channel, <ID>.<channel> for several. A recording: each recorded gearbox, --gearbox
+a pattern of them.
+
+Which baseline: --baseline PATH (a baseline file for every stream, or a folder holding
+<channel>.baseline.json per channel -- <gearbox>.baseline.json for a recording); --from-recording
+takes the monitor configuration and baseline stored in the recording's metadata by the recorder;
+otherwise phase I learns it from the first --learn windows, as a monitor started with the stream
+would. --save-baseline PATH writes what phase I learned (one stream: the file PATH; several: the
+folder PATH, one <channel>.baseline.json each), usable by `gearmon monitor --baseline` and by
+another analyze; it is written only when the whole file was read without error. Several healthy
+files make one baseline with `gearmon baseline`.
 
 examples:
   gearmon analyze run.mcap
   gearmon analyze run.mcap --baseline state/gb1.baseline.json --json > alarms.jsonl
   gearmon analyze run.mcap --from-recording
+  gearmon analyze healthy.csv --sample-rate 20000 --channel acc_x --end 30 --learn 100 --save-baseline acc_x.json
+  gearmon analyze damaged.csv --sample-rate 20000 --channel acc_x --baseline acc_x.json
+  gearmon analyze rig.wav --start 60 --baseline acc_x.json --json
 """
 
 from __future__ import annotations
@@ -52,6 +65,8 @@ class GearboxAnalysis:
     sample_rate: float | None = None
     baseline_window: int | None = None
     counters: dict[str, int] = field(default_factory=dict)
+    baseline: object = None  # the diagnostics.baseline.Baseline monitored with (given or learned)
+    channel: str | None = None  # the file's channel (a measurement file), for the baseline's name
 
 
 @dataclass
@@ -75,6 +90,75 @@ def recorded_monitor_state(reader: RecordingReader, gearbox: str) -> dict | None
     return json.loads(record["monitor_state"]).get("monitor")
 
 
+class Analyzer:
+    """The streams of every gearbox of one analysis, fed the payloads the monitor node would get.
+
+    ``monitor_for(gearbox)`` makes each gearbox's ConditionMonitor; ``accel`` and ``tach`` take a
+    payload each (the binary chunk, the Tach JSON), as the monitor node's loop does; contiguous
+    chunks are pushed together every BATCH_CHUNKS (the windows are the same whatever the chunking).
+    """
+
+    def __init__(self, monitor_for, on_alarm=None, config_for_rate=None):
+        self.monitor_for = monitor_for
+        self.on_alarm = on_alarm
+        # gearbox -> (sample rate -> MonitorConfig) or None, as GearboxStream takes it.
+        self.config_for_rate = config_for_rate or (lambda gearbox: None)
+        self.streams: dict = {}
+        self.results: dict[str, GearboxAnalysis] = {}
+        self._pending: dict[str, int] = {}
+        self.started = time.perf_counter()
+
+    def stream(self, gearbox: str):
+        from services.monitor import GearboxStream
+
+        stream = self.streams.get(gearbox)
+        if stream is None:
+            stream = self.streams[gearbox] = GearboxStream(
+                gearbox, self.monitor_for(gearbox), node="analyze", config_for_rate=self.config_for_rate(gearbox))
+            self.results[gearbox] = GearboxAnalysis(gearbox)
+            self._pending[gearbox] = 0
+        return stream
+
+    def tach(self, gearbox: str, payload: bytes) -> None:
+        stream = self.streams.get(gearbox) or self.stream(gearbox)
+        # Tach pulses change nothing for time-domain features: skipping them is only faster.
+        if stream.monitor.config.synchronous:
+            stream.accept_tach(payload)
+
+    def accel(self, gearbox: str, payload: bytes) -> None:
+        stream = self.streams.get(gearbox) or self.stream(gearbox)
+        stream.accept_accel(payload)
+        if stream.geometry_refused is not None:
+            raise GeometryMismatch(f"gearbox {gearbox}: {stream.geometry_refused}")
+        self._pending[gearbox] += 1
+        if self._pending[gearbox] >= BATCH_CHUNKS:
+            self.drain(gearbox)
+
+    def drain(self, gearbox: str) -> None:
+        result = self.results[gearbox]
+        for topic, _, message in self.streams[gearbox].flush():
+            if topic == "alarm":
+                result.alarms.append(message)
+                if self.on_alarm is not None:
+                    self.on_alarm(message)
+            elif topic == "baseline" and message.baseline is not None:
+                result.baseline_window = message.window_index
+        self._pending[gearbox] = 0
+
+    def finish(self, truncated: bool = False, stop_reason: str | None = None) -> Analysis:
+        for gearbox in self.streams:
+            self.drain(gearbox)
+        seconds = time.perf_counter() - self.started
+        for gearbox, stream in self.streams.items():
+            result = self.results[gearbox]
+            result.counters = dict(stream.counters)
+            result.windows = stream.counters["windows"]
+            result.samples = stream.counters["samples"]
+            result.sample_rate = stream.sample_rate
+            result.baseline = stream.monitor.baseline
+        return Analysis(self.results, seconds, truncated, stop_reason)
+
+
 def analyze(
     path: str | Path,
     monitor_config=None,
@@ -87,18 +171,19 @@ def analyze(
     """Analyse every gearbox of the recording whose id matches ``gearbox_pattern``.
 
     ``monitor_config``: a diagnostics.monitor.MonitorConfig (default: the monitor node's default);
-    ``baseline``: a diagnostics.baseline.Baseline to monitor with from the start; ``from_recording``:
-    take both from the recording's metadata; ``on_alarm(alarm)`` is called as each alarm is found;
-    ``config_for_rate(sample_rate)``: the MonitorConfig for a stream of that rate (the geometry
-    settings resolved at the recording's own rate); None: ``monitor_config``'s rate only.
+    ``baseline``: a diagnostics.baseline.Baseline to monitor with from the start, or a callable
+    gearbox -> Baseline | None; ``from_recording``: take both from the recording's metadata;
+    ``on_alarm(alarm)`` is called as each alarm is found; ``config_for_rate(sample_rate)``: the
+    MonitorConfig for a stream of that rate (the geometry settings resolved at the recording's own
+    rate); None: ``monitor_config``'s rate only.
     """
     import zenoh
 
     from diagnostics.monitor import ConditionMonitor, MonitorConfig
-    from services.monitor import GearboxStream
 
     wanted = zenoh.KeyExpr(keys.accel(keys.gearbox_pattern(gearbox_pattern)))
     config = monitor_config if monitor_config is not None else MonitorConfig()
+    baseline_of = baseline if callable(baseline) else (lambda gearbox: baseline)
     if config_for_rate is None:  # the given configuration at the recording's own rate, windows unchanged
         def config_for_rate(rate: float) -> MonitorConfig:
             return MonitorConfig.model_validate({**config.model_dump(), "sample_rate": rate})
@@ -108,44 +193,22 @@ def analyze(
         for _ in first.messages():
             pass
     reader = RecordingReader(path)
-    streams: dict[str, GearboxStream] = {}
-    results: dict[str, GearboxAnalysis] = {}
-    pending: dict[str, int] = {}
-    started = time.perf_counter()
-    invalid_ids = 0
 
-    def stream_for(gearbox: str) -> GearboxStream:
-        stream = streams.get(gearbox)
-        if stream is None:
-            state = recorded_monitor_state(first, gearbox) if from_recording else None
-            if from_recording and state is None:
-                raise RecordingError(f"the recording holds no monitor state for gearbox {gearbox!r}")
-            if state is not None:
-                recorded = ConditionMonitor.from_state(state)
-                monitor = ConditionMonitor(recorded.config, baseline=recorded.baseline)
-            else:
-                monitor = ConditionMonitor(config, baseline=baseline)
-            stream = streams[gearbox] = GearboxStream(
-                gearbox, monitor, node="analyze", config_for_rate=None if state is not None else config_for_rate
-            )
-            results[gearbox] = GearboxAnalysis(gearbox)
-            pending[gearbox] = 0
-        return stream
+    def monitor_for(gearbox: str):
+        state = recorded_monitor_state(first, gearbox) if from_recording else None
+        if from_recording and state is None:
+            raise RecordingError(f"the recording holds no monitor state for gearbox {gearbox!r}")
+        if state is not None:
+            recorded = ConditionMonitor.from_state(state)
+            return ConditionMonitor(recorded.config, baseline=recorded.baseline)
+        return ConditionMonitor(config, baseline=baseline_of(gearbox))
 
-    def drain(gearbox: str) -> None:
-        result = results[gearbox]
-        for topic, _, message in streams[gearbox].flush():
-            if topic == "alarm":
-                result.alarms.append(message)
-                if on_alarm is not None:
-                    on_alarm(message)
-            elif topic == "baseline" and message.baseline is not None:
-                result.baseline_window = message.window_index
-        pending[gearbox] = 0
-
+    # A monitor restored from the recording keeps its recorded configuration, rate included.
+    analyzer = Analyzer(monitor_for, on_alarm, lambda gearbox: None if from_recording else config_for_rate)
     # What each topic is, decided once per topic: (kind, gearbox) to analyse, or None to skip.
     routes: dict[str, tuple[str, str] | None] = {}
     invalid: set[str] = set()  # topics whose gearbox id is not valid
+    invalid_ids = 0
 
     def route(topic: str) -> tuple[str, str] | None:
         kind = kind_of(topic)
@@ -166,28 +229,54 @@ def analyze(
             invalid_ids += topic in invalid
             continue
         kind, gearbox = where
-        stream = streams.get(gearbox) or stream_for(gearbox)
         if kind == "tach":
-            # Tach pulses change nothing for time-domain features: skipping them is only faster.
-            if stream.monitor.config.synchronous:
-                stream.accept_tach(message.data)
-            continue
-        stream.accept_accel(message.data)
-        if stream.geometry_refused is not None:
-            raise GeometryMismatch(f"gearbox {gearbox}: {stream.geometry_refused}")
-        pending[gearbox] += 1
-        if pending[gearbox] >= BATCH_CHUNKS:
-            drain(gearbox)
-    for gearbox in streams:
-        drain(gearbox)
-    seconds = time.perf_counter() - started
-    for gearbox, stream in streams.items():
-        result = results[gearbox]
-        result.counters = dict(stream.counters)
-        result.windows = stream.counters["windows"]
-        result.samples = stream.counters["samples"]
-        result.sample_rate = stream.sample_rate
-    return Analysis(results, seconds, reader.truncated, reader.stop_reason, invalid_ids)
+            analyzer.tach(gearbox, message.data)
+        else:
+            analyzer.accel(gearbox, message.data)
+    analysis = analyzer.finish(reader.truncated, reader.stop_reason)
+    analysis.invalid_ids = invalid_ids
+    return analysis
+
+
+def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None) -> Analysis:
+    """Analyse each channel of a measurement file (a services.measurements.source.FileSource, or
+    an OpenedSource) as its own gearbox stream.
+
+    ``monitor_config``: a MonitorConfig (set to the file's rate), or a callable gearbox ->
+    MonitorConfig; ``baseline``: a Baseline for every stream, a callable (gearbox, channel name) -> Baseline | None,
+    or None to learn it in phase I. The samples go through the binary chunk codec on the way in,
+    exactly as `gearmon ingest` publishes them (float32), so the alarms equal those of ingest ->
+    monitor. Raises MeasurementError for a file that cannot be read as asked.
+    """
+    from diagnostics.monitor import ConditionMonitor, MonitorConfig
+    from schemas import accel_chunk
+    from schemas.messages import Tach
+    from services.measurements.source import OpenedSource, open_source
+
+    opened = source if isinstance(source, OpenedSource) else open_source(source)
+    rate, units = opened.sample_rate, opened.units
+    if callable(monitor_config):
+        config_of = monitor_config
+    else:
+        config = monitor_config if monitor_config is not None else MonitorConfig()
+        if config.sample_rate != rate:  # the given configuration at the file's rate, windows unchanged
+            config = MonitorConfig.model_validate({**config.model_dump(), "sample_rate": rate})
+        config_of = lambda gearbox: config  # noqa: E731
+    baseline_of = baseline if callable(baseline) else (lambda gearbox, channel: baseline)
+    channels = {g: ch.name for g, ch in opened.gearboxes.items()}
+    analyzer = Analyzer(lambda g: ConditionMonitor(config_of(g), baseline=baseline_of(g, channels[g])), on_alarm)
+    with opened:
+        for gearbox in opened.gearboxes:
+            analyzer.stream(gearbox)
+            analyzer.results[gearbox].channel = channels[gearbox]
+        for gearbox, first, samples, pulses in opened.blocks():
+            if pulses is not None:
+                analyzer.tach(gearbox, Tach(
+                    gearbox=gearbox, sample_rate=rate, block_start_index=first, block_end_index=first + len(samples),
+                    pulse_indices=pulses.tolist()).model_dump_json().encode())
+            analyzer.accel(gearbox, accel_chunk.encode(first, rate, first / rate, samples, units))
+            analyzer.drain(gearbox)
+    return analyzer.finish()
 
 
 def alarm_line(alarm) -> str:
@@ -227,75 +316,215 @@ def summary_lines(analysis: Analysis) -> list[str]:
 
 
 def configure(parser) -> None:
-    from services.config import STREAM_RATE_HELP, MonitorNodeConfig, default_help, features_help
+    from services.config import MonitorNodeConfig, default_help, features_help
+    from services.measurements.source import add_file_arguments
 
-    parser.add_argument("file", type=Path, metavar="FILE.mcap", help="the recording to analyse")
+    add_file_arguments(parser, sample_rate=False)
+    parser.add_argument("--gearbox", default=None, metavar="ID|PATTERN",
+                        help="a measurement file: the gearbox id (default: the file's stem; <ID>.<channel> for several "
+                        "channels); a recording: the gearboxes to analyse (default: all)")
     source = parser.add_mutually_exclusive_group()
-    source.add_argument("--baseline", type=Path, default=None, metavar="FILE",
-                        help="a saved baseline (JSON, schemas/json/baseline.schema.json): skip phase I")
+    source.add_argument("--baseline", type=Path, default=None, metavar="PATH",
+                        help="a saved baseline (JSON, schemas/json/baseline.schema.json) for every stream, or a folder "
+                        "with <channel>.baseline.json (<gearbox>.baseline.json for a recording): skip phase I")
     source.add_argument("--from-recording", action="store_true",
-                        help="use the monitor configuration and baseline stored in the recording")
+                        help="a recording: use the monitor configuration and baseline stored in it")
     parser.add_argument("--learn", type=int, default=None, metavar="N",
                         help="phase I windows when no baseline is given (default 30)")
+    parser.add_argument("--save-baseline", type=Path, default=None, metavar="PATH",
+                        help="write the baseline phase I learned: one stream, the file PATH; several, the folder PATH "
+                        "with <channel>.baseline.json each (<gearbox> for a recording); only if the whole file was read")
     parser.add_argument("--features", nargs="+", default=None, metavar="NAME", help=features_help())
     parser.add_argument("--charts", nargs="+", default=None, metavar="KIND",
                         help=default_help(MonitorNodeConfig, "charts", "chart kinds"))
     parser.add_argument("--detector", type=Path, default=None, metavar="FILE.json",
                         help="a detector preset (as gearmon monitor --detector); --features/--charts/--learn and the "
                         "geometry flags override it")
-    add_geometry_arguments(parser, sample_rate=True, sample_rate_help=STREAM_RATE_HELP)
+    add_geometry_arguments(parser, sample_rate=True, sample_rate_help=(
+        "samples per second: required for a measurement file that does not carry its rate (CSV without a time "
+        "column, .npy), checked against the file's own where it does; a recording: refuse streams of another rate"))
     add_tach_arguments(parser)
-    parser.add_argument("--gearbox", default="*", metavar="PATTERN", help="gearboxes to analyse (default: all)")
     parser.add_argument("--json", action="store_true", help="print alarms as JSON lines (alarm schema); summary on stderr")
+
+
+def monitor_node(args):
+    """The monitor settings of the flags (features, charts, learn, detector, geometry) as the
+    monitor node takes them, or a UsageError."""
+    from services.cli import UsageError
+    from services.config import MonitorNodeConfig
+
+    try:
+        return MonitorNodeConfig(
+            **{k: getattr(args, k) for k in ("learn", "features", "charts", "detector") if getattr(args, k, None) is not None},
+            **geometry_settings(args),
+        )
+    except (ValidationError, ValueError) as exc:
+        raise UsageError(_one_line(exc)) from None
+
+
+def _one_line(exc: Exception) -> str:
+    if isinstance(exc, ValidationError):
+        return "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}".removeprefix(": ") for e in exc.errors())
+    return str(exc).splitlines()[0]
+
+
+def monitor_config_for(node, baseline, sample_rate: float | None, where: str):
+    """The MonitorConfig of ``node`` at ``sample_rate`` with the geometry ``baseline`` was learned
+    with as the base; a baseline of another geometry than the flags say is a UsageError."""
+    from diagnostics.errors import GeometryError
+    from services.cli import UsageError
+
+    try:
+        config = node.monitor_config(sample_rate=sample_rate, base=None if baseline is None else baseline.geometry)
+        if baseline is not None:
+            baseline.check_geometry(config.geometry)
+    except GeometryError as exc:
+        raise UsageError(f"{where}: {exc}") from None
+    except (ValidationError, ValueError) as exc:
+        raise UsageError(_one_line(exc)) from None
+    return config
+
+
+def load_baseline(path: Path, flag: str = "--baseline"):
+    from services.cli import UsageError
+    from services.config import read_baseline
+
+    try:
+        return read_baseline(path)
+    except ValueError as exc:
+        raise UsageError(f"{flag}: {exc}") from None
+
+
+def baseline_name(name: str) -> str:
+    """The file a folder of baselines holds for a stream named ``name`` (a channel or a gearbox)."""
+    from services.measurements import id_part
+
+    return f"{id_part(name)}.baseline.json"
+
+
+def baselines_from(path: Path | None):
+    """--baseline PATH as a callable name -> Baseline | None: a file for every stream, or a folder
+    of <name>.baseline.json (each loaded once, a missing one a UsageError naming it)."""
+    if path is None:
+        return lambda name: None
+    if not path.is_dir():
+        one = load_baseline(path)
+        return lambda name: one
+    loaded: dict = {}
+
+    def of(name: str):
+        if name not in loaded:
+            loaded[name] = load_baseline(path / baseline_name(name))
+        return loaded[name]
+
+    return of
+
+
+def save_baselines(analysis: Analysis, path: Path, name_of) -> list[Path]:
+    """Write the learned baseline of every stream (the rule of --save-baseline), all or nothing:
+    each is written beside its place and renamed once every one exists."""
+    import os
+
+    from services.cli import UsageError
+
+    results = list(analysis.gearboxes.values())
+    missing = [g.gearbox for g in results if g.baseline is None]
+    if not results:
+        raise UsageError(f"--save-baseline {path}: no stream to learn a baseline from")
+    if missing:
+        g = analysis.gearboxes[missing[0]]
+        raise UsageError(f"--save-baseline {path}: {missing[0]} did not finish phase I ({g.windows} windows read); "
+                         "give a smaller --learn or a longer part of the file; nothing written")
+    if len(results) == 1:
+        targets = [(path, results[0])]
+    else:
+        if path.exists() and not path.is_dir():
+            raise UsageError(f"--save-baseline {path}: several streams need a folder, and this is a file")
+        path.mkdir(parents=True, exist_ok=True)
+        targets = [(path / baseline_name(name_of(g)), g) for g in results]
+    temps = []
+    try:
+        for target, g in targets:
+            tmp = target.with_name(target.name + ".tmp")
+            tmp.write_text(g.baseline.model_dump_json(indent=2))
+            temps.append((tmp, target))
+    except OSError as exc:
+        for tmp, _ in temps:
+            tmp.unlink(missing_ok=True)
+        raise UsageError(f"--save-baseline {path}: {exc.strerror or exc}; nothing written") from None
+    for tmp, target in temps:
+        os.replace(tmp, target)
+    return [t for _, t in temps]
 
 
 def run(args) -> int:
     from services.cli import UsageError
-    from diagnostics.errors import GeometryError
-    from services.config import MonitorNodeConfig
+    from services.measurements import MeasurementError, format_of
 
+    recording = format_of(args.file) == ("mcapfile", "McapFile")
     geometry = geometry_settings(args)
     if args.from_recording and (geometry or any(v is not None for v in (args.learn, args.features, args.charts, args.detector))):
         raise UsageError("--from-recording takes the monitor settings from the recording: drop "
                          "--learn/--features/--charts/--detector and the geometry flags")
-    baseline = None
-    if args.baseline is not None:
-        from services.config import read_baseline
-
-        try:
-            baseline = read_baseline(args.baseline)
-        except ValueError as exc:
-            raise UsageError(f"--baseline: {exc}") from None
-    # A baseline brings the geometry it was learned with; flags that contradict it are refused.
-    base = None if baseline is None else baseline.geometry
-    try:
-        node = MonitorNodeConfig(
-            **{k: getattr(args, k) for k in ("learn", "features", "charts", "detector") if getattr(args, k) is not None},
-            **geometry,
-        )
-        monitor_config = node.monitor_config(base=base)
-        keys.gearbox_pattern(args.gearbox)
-        if baseline is not None:
-            baseline.check_geometry(monitor_config.geometry)
-    except (ValidationError, ValueError) as exc:
-        where = f"--baseline {args.baseline}: " if isinstance(exc, GeometryError) else ""
-        raise UsageError(where + (str(exc).splitlines()[0] if not isinstance(exc, ValidationError) else
-                         "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()))) from None
-
+    if args.from_recording and not recording:
+        raise UsageError(f"--from-recording: {args.file} is not a gearmon recording (.mcap)")
+    if args.save_baseline is not None and (args.baseline is not None or args.from_recording):
+        raise UsageError("--save-baseline saves what phase I learns: drop --baseline/--from-recording")
+    node = monitor_node(args)
+    baselines = baselines_from(args.baseline)
     out = sys.stdout
     on_alarm = (lambda a: out.write(a.model_dump_json() + "\n")) if args.json else (lambda a: out.write(alarm_line(a) + "\n"))
-    try:
-        analysis = analyze(args.file, monitor_config, baseline, args.from_recording, args.gearbox, on_alarm,
-                           config_for_rate=lambda rate: node.monitor_config(sample_rate=rate, base=base))
-    except GeometryMismatch as exc:
-        raise UsageError(f"{args.file}: {exc}") from None
-    except RecordingError as exc:
-        sys.stderr.write(f"gearmon analyze: error: {exc}\n")
-        return 2
+    if recording:
+        file_only = [f"--{k.replace('_', '-')}" for k in ("channel", "tach_channel", "tach_level", "start", "end", "scale", "units")
+                     if getattr(args, k) is not None]
+        if file_only:
+            raise UsageError(f"{' '.join(file_only)}: for measurement files; a recording carries its channels and tach")
+        try:
+            keys.gearbox_pattern(args.gearbox or "*")
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        where = f"--baseline {args.baseline}"
+        one = None if args.baseline is None or args.baseline.is_dir() else baselines("")
+        monitor_config = monitor_config_for(node, one, None, where)
+
+        def config_for_rate(rate: float):
+            return monitor_config_for(node, one, rate, where)
+
+        try:
+            analysis = analyze(args.file, monitor_config, baselines if args.baseline else None, args.from_recording,
+                               args.gearbox or "*", on_alarm, config_for_rate=config_for_rate)
+        except GeometryMismatch as exc:
+            raise UsageError(f"{args.file}: {exc}") from None
+        except RecordingError as exc:
+            sys.stderr.write(f"gearmon analyze: error: {exc}\n")
+            return 2
+        name_of = lambda g: g.gearbox  # noqa: E731
+    else:
+        from services.measurements.source import file_source, open_source
+
+        try:
+            opened = open_source(file_source(args))
+        except MeasurementError as exc:
+            raise UsageError(str(exc)) from None
+        except ValidationError as exc:
+            e = exc.errors()[0]
+            raise UsageError(f"--{str(e['loc'][0]).replace('_', '-')}: {e['msg']}") from None
+        with opened:
+            given = {g: baselines(ch.name) for g, ch in opened.gearboxes.items()}
+            configs = {g: monitor_config_for(node, b, opened.sample_rate, f"--baseline {args.baseline}") for g, b in given.items()}
+            try:
+                analysis = analyze_file(opened, lambda g: configs[g], lambda g, channel: given[g], on_alarm)
+            except MeasurementError as exc:
+                out.flush()
+                raise UsageError(str(exc)) from None
+        name_of = lambda g: g.channel  # noqa: E731
     summary = sys.stderr if args.json else sys.stdout
     summary.write("\n".join(summary_lines(analysis)) + "\n")
     if analysis.truncated:  # what is readable was analysed, and the exit code says the file is damaged
         sys.stderr.write(f"gearmon analyze: error: {args.file} is truncated ({analysis.stop_reason}); "
-                         f"analysed what is readable\n")
+                         "analysed what is readable" + ("; no baseline saved" if args.save_baseline else "") + "\n")
         return 2
+    if args.save_baseline is not None:
+        for path in save_baselines(analysis, args.save_baseline, name_of):
+            summary.write(f"baseline saved: {path}\n")
     return 0

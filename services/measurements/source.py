@@ -39,13 +39,17 @@ class FileSource(BaseModel):
     units: str | None = Field(None, max_length=12, description="units of the scaled samples (default: the file's, or m/s^2)")
 
 
-def add_file_arguments(parser: argparse.ArgumentParser, several: bool = False) -> None:
-    """The reading options; ``several``: FILE may be given more than once."""
+SAMPLE_RATE_HELP = ("samples per second; required where the file does not carry it (CSV without a time column, "
+                    ".npy), checked against the file's own rate where it does")
+
+
+def add_file_arguments(parser: argparse.ArgumentParser, several: bool = False, sample_rate: bool = True) -> None:
+    """The reading options; ``several``: FILE may be given more than once; ``sample_rate``: add
+    --sample-rate (a command with the geometry flags has it there)."""
     parser.add_argument("file", type=Path, nargs="+" if several else None, metavar="FILE",
                         help="a measurement file: .csv .csv.gz .txt .tsv .wav .npy .npz .mat .mcap")
-    parser.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
-                        help="samples per second; required where the file does not carry it (CSV without a "
-                        "time column, .npy), checked against the file's own rate where it does")
+    if sample_rate:
+        parser.add_argument("--sample-rate", type=float, default=None, metavar="HZ", help=SAMPLE_RATE_HELP)
     parser.add_argument("--channel", action="append", default=None, metavar="NAME|INDEX",
                         help="a channel by name (CSV header, variable) or 0-based index; repeatable, each channel "
                         "its own stream <gearbox>.<channel> (default: every channel)")
