@@ -25,6 +25,10 @@ SCHEMA_VERSION = 1
 Direction = Literal["above", "below"]
 Transition = Literal["raised", "cleared"]
 Severity = Literal["warning", "alarm"]
+# Nodes that produce a gearbox's data: the simulator, `gearmon ingest` (a measurement file), and a
+# live acquisition publishing through services.sensor.SensorPublisher.
+SourceRole = Literal["sim", "ingest", "sensor"]
+SOURCE_ROLES = ("sim", "ingest", "sensor")
 
 # A gearbox id is one key-expression chunk: no '/', no wildcard or reserved characters. The rule is
 # schemas.keys' (the pattern for the JSON Schema, the check itself for every message read).
@@ -176,7 +180,7 @@ class NodeStatus(Message):
 
     gearbox: GearboxId = Field(...)
     node: str = Field(..., description="Node id (role and a unique suffix), e.g. 'monitor-3f2a'.")
-    role: Literal["sim", "monitor", "record", "view", "replay"]
+    role: Literal["sim", "ingest", "sensor", "monitor", "record", "view", "replay"]
     state: Literal["starting", "running", "learning", "monitoring", "stopped"]
     sensor_fault: bool = Field(
         False, description="True while the incoming data is bad (gaps, non-finite samples, undecodable payloads)."
@@ -218,27 +222,37 @@ class MonitorState(Message):
 class Source(Message):
     """Answer of the ``gearmon/<gearbox>/source`` queryable: what produces a gearbox's data and how,
     so that a recording says what made it. For the simulator: its whole configuration, from which
-    the same run can be made again (the same seed gives the same samples)."""
+    the same run can be made again (the same seed gives the same samples); for `gearmon ingest`:
+    the file and channel; for a live sensor: what its acquisition says of itself."""
 
     gearbox: GearboxId = Field(...)
     node: str = Field(..., description="Node id of the source, e.g. 'sim-3f2a'.")
-    role: Literal["sim"] = Field(..., description="What the source is; 'sim': gearmon sim (gearmodel.gearbox.Gearbox).")
+    role: SourceRole = Field(
+        ..., description="What the source is; 'sim': gearmon sim (gearmodel.gearbox.Gearbox); 'ingest': gearmon "
+        "ingest publishing a measurement file; 'sensor': a live acquisition (services.sensor.SensorPublisher).")
     gearmon_version: str = Field(..., description="Version of the gearmon package that produced the data.")
     sample_rate: float = Field(..., gt=0, description="Samples per second (Hz) of the accel stream.")
-    chunk: int = Field(..., ge=1, description="Samples per published accel chunk.")
-    speed: float | None = Field(None, gt=0, description="Multiple of real time it publishes at; absent: as fast as it can.")
+    chunk: int = Field(..., ge=1, description="Samples per published accel chunk (at most).")
+    units: str = Field("m/s^2", max_length=12, description="Physical unit of the samples.")
+    speed: float | None = Field(None, gt=0, description="Multiple of real time it publishes at; absent: as fast as it can (or live).")
     duration_s: float | None = Field(None, description="Sensor seconds it publishes before it stops; absent: until stopped.")
-    dof: str = Field(..., description="The measured degree of freedom of the model, e.g. 'y1'.")
-    crack: float = Field(..., ge=0, lt=1, description="Crack level after the onset, as a fraction (0.10 = 10 %).")
-    onset_s: float = Field(..., ge=0, description="Sensor time (s) from which the crack is present.")
-    noise_var: float = Field(..., ge=0, description="Variance of the added measurement noise ((m/s^2)^2).")
-    seed: int = Field(..., ge=0, description="Seed of the measurement noise.")
-    parameters: dict[str, Any] = Field(..., description="The model's parameters (gearmodel.parameters.GearParameters as JSON).")
+    dof: str | None = Field(None, description="sim: the measured degree of freedom of the model, e.g. 'y1'.")
+    crack: float | None = Field(None, ge=0, lt=1, description="sim: crack level after the onset, as a fraction (0.10 = 10 %).")
+    onset_s: float | None = Field(None, ge=0, description="sim: sensor time (s) from which the crack is present.")
+    noise_var: float | None = Field(None, ge=0, description="sim: variance of the added measurement noise ((m/s^2)^2).")
+    seed: int | None = Field(None, ge=0, description="sim: seed of the measurement noise.")
+    parameters: dict[str, Any] | None = Field(None, description="sim: the model's parameters (gearmodel.parameters.GearParameters as JSON).")
     realism: dict[str, Any] = Field(
         default_factory=dict,
-        description="The simulator's realism options that differ from the paper's (services.realism.Realism "
+        description="sim: the simulator's realism options that differ from the paper's (services.realism.Realism "
                     "field names: crack_profile, antialias, speed_fluctuation, tach_offset, ...); empty: the paper's stream.",
     )
+    file: str | None = Field(None, description="ingest: the measurement file published.")
+    channel: str | None = Field(None, description="ingest: the file's channel this gearbox's stream is.")
+    first_index: int | None = Field(None, ge=0, description="ingest: the file's sample index of the stream's first sample.")
+    description: dict[str, Any] = Field(
+        default_factory=dict, description="What the source says of itself beyond this (a sensor's model, position, "
+        "sensitivity, the DAQ, the machine): free-form.")
     started_wall_time_s: float = Field(..., description="Unix time (s) when the source started.")
 
 

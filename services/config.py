@@ -24,6 +24,7 @@ from schemas import keys
 from schemas.geometry import Geometry, GeometrySettings, TachSettings, window_samples
 from services.cli import UsageError
 from services.realism import Realism
+from services.measurements.source import FileSource
 from services.session import DEFAULT_CONNECT, zenoh_config
 
 
@@ -118,6 +119,19 @@ def resolve_geometry(settings: GeometrySettings, data: dict, sample_rate: float 
     ).geometry(base=base)
     geometry = settings.geometry(base=inner, sample_rate=sample_rate)
     return {**data, **geometry.model_dump()}
+
+
+class IngestConfig(FileSource, NodeConfig):
+    """gearmon ingest: a measurement file (services.measurements.source.FileSource) published as live sensors."""
+
+    speed: float = Field(1.0, gt=0.0, description="multiple of real time; inf publishes as fast as possible")
+    chunk: int | None = Field(None, ge=1, le=1_000_000, description="samples per published chunk (default: 10 ms of samples)")
+    status_period: float = Field(1.0, gt=0.0, description="wall seconds between status messages")
+
+    @field_validator("speed", mode="before")
+    @classmethod
+    def _speed(cls, v):
+        return SimConfig._speed(v)
 
 
 class MonitorNodeConfig(NodeConfig, GeometrySettings, TachSettings):

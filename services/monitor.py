@@ -42,7 +42,7 @@ from pydantic import ValidationError
 
 from diagnostics.windows import INDEX_LIMIT, discontinuity
 from schemas import accel_chunk, keys
-from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
+from schemas.messages import SOURCE_ROLES, Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
 from schemas.geometry import add_geometry_arguments, add_tach_arguments
 from services.config import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
 from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
@@ -222,14 +222,14 @@ class GearboxStream:
         return True
 
     def accept_status(self, payload: bytes) -> bool:
-        """A status on the gearbox's key: a simulator that says it stopped ended its stream on
-        purpose, so its silence is not a dead sensor. Anything else, or an unreadable status, is
-        not this node's business and is ignored. True when the stream has just been ended so."""
+        """A status on the gearbox's key: a source (simulator, ingest, sensor) that says it stopped
+        ended its stream on purpose, so its silence is not a dead sensor. Anything else, or an
+        unreadable status, is not this node's business and is ignored. True when the stream has just been ended so."""
         try:
             status = NodeStatus.model_validate_json(payload)
         except ValidationError:
             return False
-        if status.role == "sim" and status.state == "stopped" and not self.source_stopped:
+        if status.role in SOURCE_ROLES and status.state == "stopped" and not self.source_stopped:
             self.heard_at = None
             self.source_stopped = True
             return True

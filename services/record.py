@@ -46,7 +46,7 @@ import zenoh
 from pydantic import Field, field_validator, model_validator
 
 from schemas import accel_chunk, keys
-from schemas.messages import NodeStatus
+from schemas.messages import SOURCE_ROLES, NodeStatus
 from services import gearmon_version
 from services.continuity import IndexContinuity
 from services.config import NodeConfig, add_config_argument, default_help, load
@@ -265,7 +265,7 @@ class PhaseWatch:
         if role == "monitor" and self._phases.get(gearbox) != state:
             self._phases[gearbox] = state
             return [keys.state(gearbox)]
-        if role == "sim" and self._sources.get(gearbox) != node:
+        if role in SOURCE_ROLES and self._sources.get(gearbox) != node:
             self._sources[gearbox] = node
             return [keys.source(gearbox)]
         return []

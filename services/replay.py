@@ -28,7 +28,7 @@ from schemas import keys
 from services.config import NodeConfig, add_config_argument, load
 from services.recording import ACCEL_ENCODING, ACCEL_PROTOBUF, RecordingError, RecordingReader, UnreadableRecording
 from services.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
-from services.sim import Pacer
+from services.sensor import Pacer
 
 # The Zenoh encoding of a recorded channel's messages (the reader gives them in their wire form:
 # an acceleration chunk recorded as protobuf goes out as the binary chunk it came as).

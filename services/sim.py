@@ -11,7 +11,8 @@ every recording so that a log says what made it.
 
 At --speed 1 each chunk is published when the sensor time of its last sample has elapsed on the
 wall clock, scheduled by absolute deadlines so the stream never drifts; --speed N runs N times
-faster, --speed max as fast as the simulator goes.
+faster, --speed max as fast as the simulator goes. It publishes through services.sensor.SensorPublisher,
+as `gearmon ingest` and a live acquisition do.
 """
 
 from __future__ import annotations
@@ -22,13 +23,12 @@ import threading
 import time
 
 import numpy as np
-import zenoh
 
-from schemas import accel_chunk, keys
-from schemas.messages import NodeStatus, Source, Tach
+from schemas.messages import Source
 from services import gearmon_version
 from services.config import SimConfig, add_config_argument, default_help, load
 from services.realism import Realism
+from services.sensor import Pacer, SensorPublisher
 from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
 
@@ -53,25 +53,6 @@ def configure(parser) -> None:
     add_arguments(parser, with_defaults=False)
     add_session_arguments(parser)
     add_config_argument(parser)
-
-
-class Pacer:
-    """Absolute-deadline pacing: chunk k is due at start + end_time_k / speed, never start + sum of sleeps."""
-
-    def __init__(self, speed: float, clock=time.monotonic):
-        self.speed = speed
-        self.clock = clock
-        self.start = clock()
-        self.late = 0
-
-    def wait_until(self, sensor_time_s: float, stop: threading.Event) -> None:
-        if math.isinf(self.speed):
-            return
-        delay = self.start + sensor_time_s / self.speed - self.clock()
-        if delay > 0:
-            stop.wait(delay)
-        elif delay < -0.05:
-            self.late += 1
 
 
 # Samples the model generates per call, as a whole number of chunks: about 0.2 s of signal.
@@ -131,13 +112,6 @@ class ChunkFeed:
         self._pulses = np.concatenate([self._pulses, *(b.tach_indices for b in blocks)])
 
 
-def _status(config: SimConfig, node: str, state: str, counters: dict, last_index: int | None) -> bytes:
-    return NodeStatus(
-        gearbox=config.gearbox, node=node, role="sim", state=state, counters=dict(counters),
-        last_index=last_index, wall_time_s=time.time(),
-    ).model_dump_json().encode()
-
-
 def source(config: SimConfig, node: str, gearbox) -> Source:
     """The simulator's answer to gearmon/<gearbox>/source: everything that made its data."""
     return Source(
@@ -161,54 +135,26 @@ def main(config: SimConfig, stop: threading.Event | None = None) -> int:
     onset_index = round(config.onset * fs)
     total = None if config.duration is None else round(config.duration * fs)
     node = node_id("sim")
-    counters = {"chunks": 0, "samples": 0, "tach_pulses": 0, "late_chunks": 0}
     # A long drain: at --speed max the router may still be taking the last chunks from a slow consumer.
-    with open_session(config.zenoh(), drain_timeout=60.0) as session:
-        reliable = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
-        accel_pub = session.declare_publisher(
-            keys.accel(config.gearbox), encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM, **reliable
-        )
-        tach_pub = session.declare_publisher(keys.tach(config.gearbox), encoding=zenoh.Encoding.APPLICATION_JSON, **reliable)
-        status_pub = session.declare_publisher(keys.status(config.gearbox), encoding=zenoh.Encoding.APPLICATION_JSON, **reliable)
-        source_key = keys.source(config.gearbox)
-        source_json = source(config, node, gearbox).model_dump_json()
-        # Answered from zenoh's thread: the reply is fixed, and the loop may be blocked in a put.
-        source_queryable = session.declare_queryable(
-            source_key, lambda query: query.reply(source_key, source_json, encoding=zenoh.Encoding.APPLICATION_JSON)
-        )
-        # Declared last: whoever sees the token finds the publishers and the source queryable there.
-        token = session.liveliness().declare_token(keys.node_token("sim", node))
+    with open_session(config.zenoh(), drain_timeout=60.0) as session, SensorPublisher(
+        session, config.gearbox, fs, chunk=config.chunk, role="sim", source=source(config, node, gearbox),
+        status_period=config.status_period, node=node,
+    ) as sensor:
         print(f"gearmon sim {node}: gearbox {config.gearbox}, crack {config.crack:g} from {config.onset:g} s, "
               f"speed {config.speed:g}", file=sys.stderr, flush=True)
-        status_pub.put(_status(config, node, "starting", counters, None))
         pacer = Pacer(config.speed)
         feed = ChunkFeed(gearbox, model_block(config.chunk, fs), onset_index, config.crack, total)
-        next_status = time.monotonic() + config.status_period
         produced = 0
         while not stop.is_set() and (total is None or produced < total):
             n = config.chunk if total is None else min(config.chunk, total - produced)
             first_index, first_t, signal, pulses = feed.take(n)
-            end = produced + len(signal)
-            pacer.wait_until(end / fs, stop)
-            tach_pub.put(Tach(
-                gearbox=config.gearbox, sample_rate=fs, block_start_index=produced, block_end_index=end,
-                pulse_indices=[int(i) for i in pulses],
-            ).model_dump_json().encode())
-            accel_pub.put(accel_chunk.encode(first_index, fs, first_t, signal))
-            produced = end
-            counters["chunks"] += 1
-            counters["samples"] += len(signal)
-            counters["tach_pulses"] += len(pulses)
-            counters["late_chunks"] = pacer.late
-            now = time.monotonic()
-            if now >= next_status:
-                status_pub.put(_status(config, node, "running", counters, produced - 1))
-                next_status = now + config.status_period
-        status_pub.put(_status(config, node, "stopped", counters, produced - 1 if produced else None))
-        token.undeclare()
-        source_queryable.undeclare()
-        print(f"gearmon sim {node}: published {counters['samples']} samples in {counters['chunks']} chunks",
-              file=sys.stderr, flush=True)
+            pacer.wait_until((produced + len(signal)) / fs, stop)
+            sensor.counters["late_chunks"] = pacer.late
+            sensor.write(signal, pulses, sensor_time_s=first_t)
+            produced += len(signal)
+        counters = sensor.counters
+    print(f"gearmon sim {node}: published {counters['samples']} samples in {counters['chunks']} chunks",
+          file=sys.stderr, flush=True)
     return 0
 
 

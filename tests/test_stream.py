@@ -176,7 +176,7 @@ class ManualClock:
 
 
 def test_pacer_schedules_by_absolute_deadlines_so_overheads_do_not_accumulate():
-    from services.sim import Pacer
+    from services.sensor import Pacer
 
     clock = ManualClock()
     pacer = Pacer(speed=2.0, clock=clock)

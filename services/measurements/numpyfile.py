@@ -45,19 +45,17 @@ class NpyFile(MeasurementFile):
         a = self.array
         for start in range(0, self.length, size):
             stop = min(start + size, self.length)
+            # Copies (np.array), never views of the memory map: a block outlives the open file.
             if a.ndim == 1:
-                rows = np.asarray(a[start:stop], dtype=np.float64)[:, None]
+                rows = np.array(a[start:stop], dtype=np.float64)[:, None]
             elif self.transposed:
-                rows = np.asarray(a[columns, start:stop], dtype=np.float64).T
+                rows = np.array(a[columns, start:stop], dtype=np.float64).T
             else:
-                rows = np.asarray(a[start:stop][:, columns], dtype=np.float64)
+                rows = np.array(a[start:stop][:, columns], dtype=np.float64)
             yield rows, sample_position(start)
 
     def close(self) -> None:
-        mm = getattr(self.array, "_mmap", None)
-        self.array = None
-        if mm is not None:
-            mm.close()
+        self.array = None  # the memory map closes with its last reference
 
 
 @dataclass

@@ -51,6 +51,7 @@ class WavFile(MeasurementFile):
     def _read(self, columns: list[int], size: int) -> Iterator[tuple[np.ndarray, object]]:
         d = self.data
         for start in range(0, self.length, size):
+            # A copy (fancy indexing), never a view of the memory map.
             yield np.asarray(d[start:start + size, columns], dtype=np.float64), sample_position(start)
 
     def close(self) -> None:
