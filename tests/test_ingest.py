@@ -78,7 +78,7 @@ def test_ingest_to_monitor_raises_the_alarms_analyze_finds(tmp_path):
     try:
         with open_session(zenoh_config(mode="router", listen=[router])), \
                 open_session(zenoh_config(connect=[router])) as session:
-            alarms = Alarms(session, "bench_rig.*")
+            alarms = Alarms(session, keys.gearbox_pattern("bench_rig.*"))
             monitor = NodeProcess("monitor", "--connect", router, "--gearbox", "bench_rig.*", "--baseline", saved,
                                   "--window", WINDOW, "--state-dir", tmp_path / "state")
             nodes.append(monitor)
