@@ -98,9 +98,10 @@ class Analyzer:
     chunks are pushed together every BATCH_CHUNKS (the windows are the same whatever the chunking).
     """
 
-    def __init__(self, monitor_for, on_alarm=None, config_for_rate=None):
+    def __init__(self, monitor_for, on_alarm=None, config_for_rate=None, on_feature=None):
         self.monitor_for = monitor_for
         self.on_alarm = on_alarm
+        self.on_feature = on_feature  # (gearbox, FeatureSample) for every window, when given
         # gearbox -> (sample rate -> MonitorConfig) or None, as GearboxStream takes it.
         self.config_for_rate = config_for_rate or (lambda gearbox: None)
         self.streams: dict = {}
@@ -143,6 +144,8 @@ class Analyzer:
                     self.on_alarm(message)
             elif topic == "baseline" and message.baseline is not None:
                 result.baseline_window = message.window_index
+            elif topic == "feature" and self.on_feature is not None:
+                self.on_feature(gearbox, message())
         self._pending[gearbox] = 0
 
     def finish(self, truncated: bool = False, stop_reason: str | None = None) -> Analysis:
@@ -238,7 +241,7 @@ def analyze(
     return analysis
 
 
-def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None) -> Analysis:
+def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None, on_feature=None) -> Analysis:
     """Analyse each channel of a measurement file (a services.measurements.source.FileSource, or
     an OpenedSource) as its own gearbox stream.
 
@@ -246,7 +249,8 @@ def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None) -> A
     MonitorConfig; ``baseline``: a Baseline for every stream, a callable (gearbox, channel name) -> Baseline | None,
     or None to learn it in phase I. The samples go through the binary chunk codec on the way in,
     exactly as `gearmon ingest` publishes them (float32), so the alarms equal those of ingest ->
-    monitor. Raises MeasurementError for a file that cannot be read as asked.
+    monitor. ``on_feature(gearbox, FeatureSample)``: called with every window's features.
+    Raises MeasurementError for a file that cannot be read as asked.
     """
     from diagnostics.monitor import ConditionMonitor, MonitorConfig
     from schemas import accel_chunk
@@ -264,7 +268,8 @@ def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None) -> A
         config_of = lambda gearbox: config  # noqa: E731
     baseline_of = baseline if callable(baseline) else (lambda gearbox, channel: baseline)
     channels = {g: ch.name for g, ch in opened.gearboxes.items()}
-    analyzer = Analyzer(lambda g: ConditionMonitor(config_of(g), baseline=baseline_of(g, channels[g])), on_alarm)
+    analyzer = Analyzer(lambda g: ConditionMonitor(config_of(g), baseline=baseline_of(g, channels[g])), on_alarm,
+                        on_feature=on_feature)
     with opened:
         for gearbox in opened.gearboxes:
             analyzer.stream(gearbox)
@@ -420,41 +425,47 @@ def baselines_from(path: Path | None):
     return of
 
 
-def save_baselines(analysis: Analysis, path: Path, name_of) -> list[Path]:
-    """Write the learned baseline of every stream (the rule of --save-baseline), all or nothing:
-    each is written beside its place and renamed once every one exists."""
+def save_baselines(baselines: list[tuple[str, object]], path: Path) -> list[Path]:
+    """Write each (stream name, Baseline): one, the file ``path``; several, the folder ``path``
+    with <name>.baseline.json each. All or nothing: each is written beside its place, and renamed
+    into it once every one exists."""
     import os
 
     from services.cli import UsageError
 
-    results = list(analysis.gearboxes.values())
-    missing = [g.gearbox for g in results if g.baseline is None]
-    if not results:
+    if not baselines:
         raise UsageError(f"--save-baseline {path}: no stream to learn a baseline from")
-    if missing:
-        g = analysis.gearboxes[missing[0]]
-        raise UsageError(f"--save-baseline {path}: {missing[0]} did not finish phase I ({g.windows} windows read); "
-                         "give a smaller --learn or a longer part of the file; nothing written")
-    if len(results) == 1:
-        targets = [(path, results[0])]
+    if len(baselines) == 1:
+        targets = [(path, baselines[0][1])]
     else:
         if path.exists() and not path.is_dir():
-            raise UsageError(f"--save-baseline {path}: several streams need a folder, and this is a file")
+            raise UsageError(f"{path}: several streams need a folder for their baselines, and this is a file")
         path.mkdir(parents=True, exist_ok=True)
-        targets = [(path / baseline_name(name_of(g)), g) for g in results]
+        targets = [(path / baseline_name(name), b) for name, b in baselines]
     temps = []
     try:
-        for target, g in targets:
+        for target, b in targets:
             tmp = target.with_name(target.name + ".tmp")
-            tmp.write_text(g.baseline.model_dump_json(indent=2))
+            tmp.write_text(b.model_dump_json(indent=2))
             temps.append((tmp, target))
     except OSError as exc:
         for tmp, _ in temps:
             tmp.unlink(missing_ok=True)
-        raise UsageError(f"--save-baseline {path}: {exc.strerror or exc}; nothing written") from None
+        raise UsageError(f"{path}: {exc.strerror or exc}; nothing written") from None
     for tmp, target in temps:
         os.replace(tmp, target)
     return [t for _, t in temps]
+
+
+def learned_baselines(analysis: Analysis, name_of, path: Path) -> list[tuple[str, object]]:
+    """(name, learned Baseline) of every stream; a stream that did not finish phase I is a UsageError."""
+    from services.cli import UsageError
+
+    for g in analysis.gearboxes.values():
+        if g.baseline is None:
+            raise UsageError(f"--save-baseline {path}: {g.gearbox} did not finish phase I ({g.windows} windows read); "
+                             "give a smaller --learn or a longer part of the file; nothing written")
+    return [(name_of(g), g.baseline) for g in analysis.gearboxes.values()]
 
 
 def run(args) -> int:
@@ -525,6 +536,6 @@ def run(args) -> int:
                          "analysed what is readable" + ("; no baseline saved" if args.save_baseline else "") + "\n")
         return 2
     if args.save_baseline is not None:
-        for path in save_baselines(analysis, args.save_baseline, name_of):
+        for path in save_baselines(learned_baselines(analysis, name_of, args.save_baseline), args.save_baseline):
             summary.write(f"baseline saved: {path}\n")
     return 0

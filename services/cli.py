@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "recover": ("services.recover", "rewrite a truncated MCAP file into a valid, indexed one"),
     "replay": ("services.replay", "republish a recorded MCAP file onto Zenoh"),
     "analyze": ("services.analyze", "run the diagnostics offline on a recording or a measurement file"),
+    "baseline": ("services.baseline", "learn one baseline from several healthy measurement files (phase I pooled)"),
     "inspect": ("services.inspection", "print channels, counts, time span and gaps of an MCAP file"),
     "view": ("services.view", "live view in Rerun (from Zenoh or an MCAP file)"),
 }

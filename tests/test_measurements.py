@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -372,3 +373,59 @@ def test_save_baseline_needs_phase_one_to_finish(tmp_path):
     saved = tmp_path / "a.json"
     r = gearmon("analyze", path, "--sample-rate", FS, "--window", WINDOW, "--save-baseline", saved)
     assert r.returncode == 2 and "did not finish phase I (5 windows read)" in r.stderr and not saved.exists()
+
+
+# -- several healthy files make one baseline -------------------------------------------------------
+
+
+def test_baseline_pools_phase_one_over_files_and_reports_each_files_share(tmp_path):
+    from diagnostics.baseline import Baseline, design_baseline
+    from diagnostics.features import FEATURES
+
+    spreads = (1.0, 1.2, 0.8)  # the same machine at three loads
+    paths = []
+    for i, s in enumerate(spreads):
+        x = np.round(np.random.default_rng(10 + i).normal(size=(40 * WINDOW, 1)) * s, 6)
+        paths.append(tmp_path / f"load{i}.csv")
+        write_csv(paths[-1], x, ["acc"])
+    out = tmp_path / "pooled.json"
+    r = gearmon("baseline", *paths, "--sample-rate", FS, "--window", WINDOW, "--learn", 35, "--features", "std", "rms",
+                "--out", out)
+    assert r.returncode == 0, r.stderr
+    pooled = Baseline.model_validate_json(out.read_text())
+    assert pooled.features["std"].n == 3 * 35 and pooled.geometry.sample_rate == FS and pooled.geometry.window == WINDOW
+    # The pool is the first 35 windows of each file, designed as phase I designs one stream's.
+    values = {"std": [], "rms": []}
+    for p in paths:
+        x = np.loadtxt(p, skiprows=1).astype(np.float32).astype(np.float64)
+        for w in range(35):
+            for name in values:
+                values[name].append(FEATURES[name](x[w * WINDOW:(w + 1) * WINDOW]))
+    expected = design_baseline(values, geometry=pooled.geometry)
+    for name in values:
+        assert pooled.features[name].mu0 == pytest.approx(expected.features[name].mu0, rel=1e-12)
+        assert pooled.features[name].sigma == pytest.approx(expected.features[name].sigma, rel=1e-9)
+    for p, s in zip(paths, spreads):
+        line = next(line for line in r.stdout.splitlines() if str(p) in line and "std" not in line)
+        assert "35 windows" in line
+        mean = float(re.search(r"mean ([\d.]+)", line).group(1))
+        assert mean == pytest.approx(s, rel=0.05)
+    # One file, --learn N: the very baseline `analyze --learn N --save-baseline` writes.
+    alone = tmp_path / "alone.json"
+    assert gearmon("baseline", paths[0], "--sample-rate", FS, "--window", WINDOW, "--learn", 30, "--out", alone).returncode == 0
+    via_analyze = tmp_path / "analyze.json"
+    r = gearmon("analyze", paths[0], "--sample-rate", FS, "--window", WINDOW, "--learn", 30, "--save-baseline", via_analyze)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(alone.read_text()) == json.loads(via_analyze.read_text())
+
+
+def test_baseline_refuses_files_of_different_rates_and_bad_files_writing_nothing(tmp_path):
+    a, b = tmp_path / "a.wav", tmp_path / "b.wav"
+    wavfile.write(a, 20000, known(WINDOW * 4, 1)[:, 0].astype(np.float32))
+    wavfile.write(b, 25000, known(WINDOW * 4, 1)[:, 0].astype(np.float32))
+    out = tmp_path / "x.json"
+    r = gearmon("baseline", a, b, "--window", WINDOW, "--out", out)
+    assert r.returncode == 2 and "different sample rates" in r.stderr and not out.exists(), r.stderr
+    bad = broken_csv(tmp_path, 2000, "1,2")
+    r = gearmon("baseline", bad, "--sample-rate", FS, "--window", WINDOW, "--out", out)
+    assert r.returncode == 2 and "line 2000: 2 fields where the file has 3" in r.stderr and not out.exists(), r.stderr
