@@ -263,6 +263,26 @@ class UpConfig(BaseModel):
     detector: Path | None = Field(None, description="detector preset passed to the monitor (its learn windows unless --learn)")
     record: bool = True
     view: bool = True
+    # A measurement file in place of the simulator (gearmon ingest), with its reading options.
+    file: Path | None = Field(None, description="a measurement file published by gearmon ingest instead of the simulator")
+    sample_rate: float | None = Field(None, gt=0, description="the file's sample rate, where it does not carry it")
+    channel: list[str] | None = None
+    tach_channel: str | None = None
+    baseline: Path | None = Field(None, description="a saved baseline for the monitor (skips phase I)")
+    window: int | None = Field(None, ge=2, description="samples per window (monitor)")
+    window_revs: float | None = Field(None, gt=0, description="window length in revolutions (monitor)")
+    teeth: int | None = Field(None, ge=1, description="pinion teeth (monitor)")
+    shaft_hz: float | None = Field(None, gt=0, description="nominal pinion speed, Hz (monitor)")
+
+    @model_validator(mode="after")
+    def _file_options(self):
+        if self.file is None and (self.sample_rate is not None or self.channel or self.tach_channel):
+            raise ValueError("--sample-rate, --channel and --tach-channel go with --file")
+        if self.file is not None and self.model_fields_set & {"crack", "onset"}:
+            raise ValueError("--crack and --onset are the simulator's: a --file is published as it is")
+        if self.baseline is not None and "learn" in self.model_fields_set:
+            raise ValueError("give either --learn or --baseline, not both")
+        return self
 
     @field_validator("gearbox")
     @classmethod

@@ -3,6 +3,11 @@ printed live, plus the recorder and the Rerun viewer (saving to a file) when the
 
     gearmon up                      # 40 s: healthy for 10 s, then a 10 % crack; an alarm within seconds
     gearmon up --duration 0         # until Ctrl-C
+    gearmon up --file rig.csv --sample-rate 20000 --channel acc_x --baseline acc_x.json --speed 10
+
+With --file, `gearmon ingest` publishes the measurement file in place of the simulator (its
+--sample-rate, --channel, --tach-channel; docs/measurements.md), the monitor watches its gearbox
+(or each of its channels' gearboxes), and the run ends when the file does (or at --duration).
 
 Every node runs as its own process (`gearmon router`, `gearmon sim`, ...) exactly as in a
 deployment, connected through the router on --listen. Ctrl-C stops them all cleanly (SIGINT, in
@@ -166,6 +171,18 @@ def configure(parser) -> None:
                         "windows unless --learn (300 for the study's presets: give --onset after 27 s)")
     parser.add_argument("--listen", default=None, metavar="ENDPOINT",
                         help=default_help(UpConfig, "listen", "where the embedded router listens"))
+    parser.add_argument("--file", type=Path, default=None, metavar="FILE",
+                        help="publish this measurement file (gearmon ingest) instead of the simulator")
+    parser.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
+                        help="--file: its sample rate, where the file does not carry it")
+    parser.add_argument("--channel", action="append", default=None, metavar="NAME|INDEX",
+                        help="--file: a channel to publish (repeatable; default every channel)")
+    parser.add_argument("--tach-channel", default=None, metavar="NAME|INDEX", help="--file: its tach channel")
+    parser.add_argument("--baseline", type=Path, default=None, metavar="FILE",
+                        help="a saved baseline for the monitor instead of phase I")
+    from schemas.geometry import add_geometry_arguments
+
+    add_geometry_arguments(parser)
     parser.add_argument("--no-record", dest="record", action="store_false", default=None,
                         help="do not start the recorder")
     parser.add_argument("--no-view", dest="view", action="store_false", default=None,
@@ -199,8 +216,11 @@ class NodeFailed(Exception):
         self.node = node
 
 
-def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int:
+def main(config: UpConfig, stop: threading.Event | None = None, out=None, gearboxes: list[str] | None = None) -> int:
+    """Run the nodes; ``gearboxes``: the ids a --file's channels publish (see :func:`file_gearboxes`)."""
     stop = stop or threading.Event()
+    gearboxes = gearboxes or [config.gearbox]
+    watched = gearboxes[0] if len(gearboxes) == 1 else "*"
     out = out or sys.stdout
     config.out.mkdir(parents=True, exist_ok=True)
     state_dir = config.out / "state"
@@ -221,12 +241,15 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int
         nodes.append(router)
         wait_for_port(host, port, process=router)
         say(f"router on {config.listen}")
-        alarms = NodeProcess("alarms", "--gearbox", config.gearbox, *connect, stdout=subprocess.PIPE, log=log)
+        alarms = NodeProcess("alarms", "--gearbox", watched, *connect, stdout=subprocess.PIPE, log=log)
         nodes.append(alarms)
+        phase = ("--baseline", config.baseline) if config.baseline is not None else ("--learn", config.learn_windows)
+        geometry = [a for k in ("sample_rate", "teeth", "shaft_hz", "window", "window_revs")
+                    if getattr(config, k) is not None for a in (f"--{k.replace('_', '-')}", getattr(config, k))]
         nodes.append(NodeProcess(
-            "monitor", "--gearbox", config.gearbox, "--learn", config.learn_windows, "--state-dir", state_dir,
+            "monitor", "--gearbox", watched, *phase, "--state-dir", state_dir,
             *(("--detector", config.detector) if config.detector is not None else ()),
-            *connect, **logged,
+            *geometry, *connect, **logged,
         ))
         if config.record and _available("services.record"):
             recording = config.out / "gearmon.mcap"
@@ -243,14 +266,25 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int
         if dead:
             raise NodeFailed(dead[0])
         if missing:
-            say(f"still waiting for {', '.join(missing)} to listen; starting the simulator anyway")
-        sim = NodeProcess(
-            "sim", "--gearbox", config.gearbox, "--crack", config.crack, "--onset", config.onset,
-            "--speed", speed, *connect, **logged,
-        )
-        nodes.append(sim)
-        say(f"gearbox {config.gearbox}: healthy, then a {config.crack:.0%} crack at {config.onset:g} s "
-            f"(sensor time, speed {speed}); phase I on the first {config.learn_windows} windows; alarms below")
+            say(f"still waiting for {', '.join(missing)} to listen; starting the {'file' if config.file else 'simulator'} anyway")
+        if config.file is None:
+            source = NodeProcess(
+                "sim", "--gearbox", config.gearbox, "--crack", config.crack, "--onset", config.onset,
+                "--speed", speed, *connect, **logged,
+            )
+            say(f"gearbox {config.gearbox}: healthy, then a {config.crack:.0%} crack at {config.onset:g} s "
+                f"(sensor time, speed {speed}); phase I on the first {config.learn_windows} windows; alarms below")
+        else:
+            options = [a for k in ("sample_rate", "tach_channel") if getattr(config, k) is not None
+                       for a in (f"--{k.replace('_', '-')}", getattr(config, k))]
+            options += [a for c in config.channel or () for a in ("--channel", c)]
+            if "gearbox" in config.model_fields_set:
+                options += ["--gearbox", config.gearbox]
+            source = NodeProcess("ingest", config.file, *options, "--speed", speed, *connect, **logged)
+            say(f"{config.file} -> {', '.join(gearboxes)} (speed {speed}); "
+                + ("monitored with the given baseline" if config.baseline else
+                   f"phase I on the first {config.learn_windows} windows") + "; alarms below")
+        nodes.append(source)
 
         alarm_log = config.out / "alarms.jsonl"
         outputs.append(f"alarms as JSON lines: {alarm_log}")
@@ -268,6 +302,9 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int
         relay_thread.start()
         deadline = None if not config.duration else time.monotonic() + config.duration
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+            if config.file is not None and not source.alive() and source.proc.returncode == 0:
+                say(f"{config.file} published to its end; stopping")
+                break
             dead = [n for n in nodes if not n.alive()]
             if dead:
                 raise NodeFailed(dead[0])
@@ -278,7 +315,7 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None) -> int
     finally:
         # Producer first, then the monitor (its last status and state), then the observers
         # together (they see everything before them), the router last.
-        for group in (["sim"], ["monitor"], ["record", "view", "alarms"], ["router"]):
+        for group in (["sim", "ingest"], ["monitor"], ["record", "view", "alarms"], ["router"]):
             members = [n for n in nodes if n.command in group]
             for node in members:
                 node.interrupt()
@@ -301,6 +338,7 @@ def run(args) -> int:
         config = load(UpConfig, args, "up").model_copy(update={"duration": None})
     else:
         config = load(UpConfig, args, "up")
+    gearboxes = file_gearboxes(config) if config.file is not None else None
     try:
         host, port = tcp_host_port(config.listen)
     except ValueError as exc:
@@ -320,4 +358,21 @@ def run(args) -> int:
     except OSError as exc:
         sys.stderr.write(f"gearmon up: error: cannot write to --out {config.out}: {exc.strerror or exc}\n")
         return 1
-    return main(config, stop_event_on_signals())
+    return main(config, stop_event_on_signals(), gearboxes=gearboxes)
+
+
+def file_gearboxes(config: UpConfig) -> list[str]:
+    """The gearbox ids ingest will publish --file as; a file that cannot be read is a UsageError
+    before any node starts."""
+    from services.cli import UsageError
+    from services.measurements import MeasurementError
+    from services.measurements.source import FileSource, open_source
+
+    try:
+        with open_source(FileSource(
+            file=config.file, sample_rate=config.sample_rate, channel=config.channel, tach_channel=config.tach_channel,
+            gearbox=config.gearbox if "gearbox" in config.model_fields_set else None,
+        )) as opened:
+            return list(opened.gearboxes)
+    except MeasurementError as exc:
+        raise UsageError(str(exc)) from None

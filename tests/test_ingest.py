@@ -181,3 +181,27 @@ def test_the_readme_publishers_as_written_are_monitored(tmp_path, title):
         for node in nodes:
             node.stop(15)
     assert state["phase"] == "monitoring" and state["counters"]["rejected"] == 0 and state["counters"]["gaps"] == 0
+
+
+@pytest.mark.slow
+def test_up_with_a_file_in_place_of_the_simulator_prints_the_alarms_analyze_finds(tmp_path):
+    import subprocess
+    import sys
+
+    x = rig(40 * WINDOW, 20 * WINDOW, seed=5)[:, :1]
+    csv = tmp_path / "shop.csv"
+    write_csv(csv, x, ["acc"])
+    common = ["--sample-rate", FS, "--window", WINDOW, "--learn", 30]
+    r = subprocess.run([sys.executable, "-m", "services.cli", "analyze", csv, *map(str, common), "--json"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    expected = [json.loads(line) for line in r.stdout.splitlines()]
+    assert any(a["transition"] == "raised" and a["window_start_s"] >= 40 * WINDOW / FS for a in expected)
+    out = tmp_path / "up"
+    r = subprocess.run([sys.executable, "-m", "services.cli", "up", "--file", csv, *map(str, common), "--speed", "max",
+                        "--no-view", "--no-record", "--listen", f"tcp/127.0.0.1:{free_port()}", "--out", out,
+                        "--duration", "120"], capture_output=True, text=True, cwd=ROOT, timeout=180)
+    assert r.returncode == 0, r.stderr
+    assert "published to its end" in r.stderr
+    live = [json.loads(line) for line in (out / "alarms.jsonl").read_text().splitlines()]
+    assert essentials(live) == essentials(expected)
