@@ -41,6 +41,9 @@ _TIME_NAME = re.compile(
     re.IGNORECASE,
 )
 _INDEX_NAME = re.compile(r"^\s*(index|idx|sample|samples|sample_?(no|number|index)|n|no|#)\s*$", re.IGNORECASE)
+# A blank (or whitespace-only) line can only follow one of these; lines that merely start with a
+# space take the slower line-by-line look, which finds no blank line and parses them the same.
+_MAYBE_BLANK = ("\n\n", "\n\r", "\n ", "\n\t")
 _TIME_SCALE = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
 
 
@@ -214,7 +217,11 @@ class CsvFile(MeasurementFile):
                     chunk = list(islice(f, size))
                     if not chunk:
                         break
-                    keep = [i for i, t in enumerate(chunk) if _content(t)]
+                    # Comment or blank lines are rare: looked for in the joined block (one pass in C)
+                    # before line by line, which costs twice the parsing.
+                    joined = "".join(chunk)
+                    plain = "#" not in joined and not any(m in joined for m in _MAYBE_BLANK) and joined[:1] not in "\r\n \t"
+                    keep = range(len(chunk)) if plain else [i for i, t in enumerate(chunk) if _content(t)]
                     if len(keep) == len(chunk):
                         texts, numbers = chunk, np.arange(number + 1, number + 1 + len(chunk))
                     else:
