@@ -429,3 +429,30 @@ def test_baseline_refuses_files_of_different_rates_and_bad_files_writing_nothing
     bad = broken_csv(tmp_path, 2000, "1,2")
     r = gearmon("baseline", bad, "--sample-rate", FS, "--window", WINDOW, "--out", out)
     assert r.returncode == 2 and "line 2000: 2 fields where the file has 3" in r.stderr and not out.exists(), r.stderr
+
+
+def test_a_tach_channel_feeds_the_synchronous_features_and_without_one_they_are_refused(tmp_path):
+    from diagnostics.baseline import Baseline
+
+    fs, shaft, teeth = 20000.0, 25.0, 14  # 800 samples a revolution
+    n = 800 * 120
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(2)
+    mesh = np.sin(2 * np.pi * teeth * shaft * t) + 0.3 * np.sin(2 * np.pi * 2 * teeth * shaft * t)
+    accel = np.round(mesh + 0.2 * rng.normal(size=n), 6)
+    tach = np.where((np.arange(n) % 800) < 20, 5.0, 0.0)  # a 5 V pulse at the start of each revolution
+    path = tmp_path / "geared.csv"
+    write_csv(path, np.column_stack([accel, tach]), ["acc", "tacho"])
+    saved = tmp_path / "b.json"
+    common = ["--sample-rate", fs, "--teeth", teeth, "--shaft-hz", shaft, "--window-revs", 2, "--features", "std", "fm4"]
+    r = gearmon("analyze", path, *common, "--tach-channel", "tacho", "--learn", 40, "--save-baseline", saved)
+    assert r.returncode == 0, r.stderr
+    assert "geared: " in r.stdout  # one stream: the tach is no channel of its own
+    b = Baseline.model_validate_json(saved.read_text())
+    # The pulse at sample 0 is no rising edge (it may have begun before the recording), so the first
+    # window holds no whole revolution: fm4 is not computable there and phase I has 39 of it.
+    assert set(b.features) == {"std", "fm4"} and b.features["std"].n == 40 and b.features["fm4"].n == 39
+    assert np.isfinite(b.features["fm4"].mu0)
+    assert b.geometry.teeth == teeth and b.geometry.window == 1600
+    r = gearmon("analyze", path, *common, "--channel", "acc")
+    assert r.returncode == 2 and "fm4 needs the shaft angle, and the file has no tach" in r.stderr, r.stderr
