@@ -242,7 +242,7 @@ def analyze(
 
 
 def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None, on_feature=None) -> Analysis:
-    """Analyse each channel of a measurement file (a services.measurements.source.FileSource, or
+    """Analyse each channel of a measurement file (a services.config.FileSource, or
     an OpenedSource) as its own gearbox stream.
 
     ``monitor_config``: a MonitorConfig (set to the file's rate), or a callable gearbox ->

@@ -24,7 +24,6 @@ from schemas import keys
 from schemas.geometry import Geometry, GeometrySettings, TachSettings, window_samples
 from services.cli import UsageError
 from services.realism import Realism
-from services.measurements.source import FileSource
 from services.session import DEFAULT_CONNECT, zenoh_config
 
 
@@ -121,8 +120,25 @@ def resolve_geometry(settings: GeometrySettings, data: dict, sample_rate: float 
     return {**data, **geometry.model_dump()}
 
 
+class FileSource(BaseModel):
+    """How to read a measurement file (the flags of ``add_file_arguments``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    file: Path
+    sample_rate: float | None = Field(None, gt=0, description="Hz; required where the file does not carry it")
+    channel: list[str] | None = Field(None, description="channels by name or 0-based index; default every channel")
+    gearbox: str | None = Field(None, description="gearbox id (default: the file's stem)")
+    tach_channel: str | None = Field(None, description="a pulse-train channel of the file: one pulse per pinion revolution")
+    tach_level: float | None = Field(None, description="threshold of the tach channel's rising edges (default: mid-range)")
+    start: float = Field(0.0, ge=0, description="seconds into the file to start at")
+    end: float | None = Field(None, gt=0, description="seconds into the file to stop at")
+    scale: float = Field(1.0, description="factor from the file's values to the units (e.g. V to m/s^2)")
+    units: str | None = Field(None, max_length=12, description="units of the scaled samples (default: the file's, or m/s^2)")
+
+
 class IngestConfig(FileSource, NodeConfig):
-    """gearmon ingest: a measurement file (services.measurements.source.FileSource) published as live sensors."""
+    """gearmon ingest: a measurement file (FileSource) published as live sensors."""
 
     speed: float = Field(1.0, gt=0.0, description="multiple of real time; inf publishes as fast as possible")
     chunk: int | None = Field(None, ge=1, le=1_000_000, description="samples per published chunk (default: 10 ms of samples)")

@@ -366,7 +366,8 @@ def file_gearboxes(config: UpConfig) -> list[str]:
     before any node starts."""
     from services.cli import UsageError
     from services.measurements import MeasurementError
-    from services.measurements.source import FileSource, open_source
+    from services.config import FileSource
+    from services.measurements.source import open_source
 
     try:
         with open_source(FileSource(

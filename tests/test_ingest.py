@@ -54,7 +54,7 @@ def essentials(alarms) -> list[tuple]:
 def test_ingest_to_monitor_raises_the_alarms_analyze_finds(tmp_path):
     from diagnostics.monitor import MonitorConfig
     from services.analyze import analyze_file
-    from services.measurements.source import FileSource
+    from services.config import FileSource
 
     healthy = 40 * WINDOW
     x = rig(healthy, 25 * WINDOW, seed=3)

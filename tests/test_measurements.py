@@ -456,3 +456,17 @@ def test_a_tach_channel_feeds_the_synchronous_features_and_without_one_they_are_
     assert b.geometry.teeth == teeth and b.geometry.window == 1600
     r = gearmon("analyze", path, *common, "--channel", "acc")
     assert r.returncode == 2 and "fm4 needs the shaft angle, and the file has no tach" in r.stderr, r.stderr
+
+
+def test_csv_exports_with_quotes_trailing_delimiters_and_a_latin1_header(tmp_path):
+    x = known(300, 2)
+    quoted = tmp_path / "quoted.csv"
+    quoted.write_text('"Acc X","Acc Y"\n' + "".join(f'"{a:.6f}","{b:.6f}"\n' for a, b in x))
+    trailing = tmp_path / "trailing.csv"
+    trailing.write_text("ax,ay,\n" + "".join(f"{a:.6f},{b:.6f},\n" for a, b in x))
+    latin = tmp_path / "latin.csv"
+    latin.write_bytes(("a [m/s²];b [m/s²]\n" + "".join(f"{a:.6f};{b:.6f}\n" for a, b in x)).encode("latin-1"))
+    for path, names in [(quoted, ["Acc X", "Acc Y"]), (trailing, ["ax", "ay"]), (latin, ["a [m/s²]", "b [m/s²]"])]:
+        m, _, got = read_all(path, sample_rate=FS)
+        assert [c.name for c in m.channels] == names, path
+        np.testing.assert_array_equal(got[names[1]], x[:, 1])

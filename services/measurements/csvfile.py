@@ -49,14 +49,15 @@ _TIME_SCALE = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
 
 def _is_number(text: str) -> bool:
     try:
-        float(text)
+        float(text.strip('"'))
     except ValueError:
         return False
     return True
 
 
 def _split(line: str, delimiter: str | None) -> list[str]:
-    return line.split() if delimiter is None else [f.strip() for f in line.rstrip("\r\n").split(delimiter)]
+    fields = line.split() if delimiter is None else [f.strip() for f in line.rstrip("\r\n").split(delimiter)]
+    return [f[1:-1].strip() if len(f) >= 2 and f[0] == f[-1] and f[0] in "\"'" else f for f in fields]
 
 
 def _content(line: str) -> bool:
@@ -71,6 +72,8 @@ class CsvFile(MeasurementFile):
     decimal_comma: bool = False
     header_lines: int = 0  # lines before the first data row (header, units, comments, blanks)
     fields: int = 0
+    trailing_delimiter: bool = False  # every row ends with the delimiter: an empty last field, not a column
+    encoding: str = "utf-8-sig"
     time_column: int | None = None
     time_scale: float = 1.0
     skipped_columns: list[int] = field(default_factory=list)
@@ -86,13 +89,21 @@ class CsvFile(MeasurementFile):
     def _text(self):
         try:
             if self.path.name.lower().endswith(".gz"):
-                return gzip.open(self.path, "rt", encoding="utf-8-sig", errors="strict", newline="")
-            return open(self.path, encoding="utf-8-sig", newline="")
+                return gzip.open(self.path, "rt", encoding=self.encoding, errors="strict", newline="")
+            return open(self.path, encoding=self.encoding, newline="")
         except OSError as exc:
             raise MeasurementError(self.path, f"cannot read: {exc.strerror or exc}") from None
 
     def _head(self) -> list[tuple[int, str]]:
-        """The first content lines with their line numbers (from 1)."""
+        """The first content lines with their line numbers (from 1). A file that is not UTF-8 is
+        read as Latin-1 (Windows exports: 'm/s²' in a header); its numbers read the same."""
+        try:
+            return self._first_lines()
+        except UnicodeDecodeError:
+            self.encoding = "latin-1"
+            return self._first_lines()
+
+    def _first_lines(self) -> list[tuple[int, str]]:
         out = []
         with self._text() as f:
             try:
@@ -101,7 +112,7 @@ class CsvFile(MeasurementFile):
                         out.append((number, line))
                         if len(out) >= SNIFF_LINES:
                             break
-            except (EOFError, gzip.BadGzipFile, zlib.error, UnicodeDecodeError) as exc:
+            except (EOFError, gzip.BadGzipFile, zlib.error) as exc:
                 self._broken(exc, len(out))
         if not out:
             raise MeasurementError(self.path, "empty: no rows")
@@ -120,6 +131,10 @@ class CsvFile(MeasurementFile):
         self.delimiter = steady[0] if steady else max(DELIMITERS, key=lambda d: counts[d][0]) if any(
             counts[d][0] for d in DELIMITERS) else None
         rows = [_split(t, self.delimiter) for t in texts]
+        if self.delimiter is not None and len(rows) > 1 and all(len(r) > 1 and r[-1] == "" for r in rows[1:]):
+            # "1,2,3," on every data row (some loggers end each line with the delimiter)
+            self.trailing_delimiter = True
+            rows = [r[:-1] if r and r[-1] == "" else r for r in rows]
         # A decimal comma: ';' or tab delimited and numbers like 1,25 with no point.
         if self.delimiter != "," and any("," in f for r in rows[1:4] for f in r) and not any(
                 "." in f for r in rows[1:4] for f in r):
@@ -187,13 +202,16 @@ class CsvFile(MeasurementFile):
             texts = [t.replace(",", ".") for t in texts]
         try:
             rows = np.loadtxt(texts, delimiter=self.delimiter, dtype=np.float64, ndmin=2, comments=None,
-                              encoding=None)
+                              encoding=None, quotechar='"',
+                              usecols=range(self.fields) if self.trailing_delimiter else None)
         except ValueError:
             rows = None
         if rows is not None and rows.shape[1] == self.fields:
             return rows
         for number, text in zip(numbers, texts):
             fields = _split(text, self.delimiter)
+            if self.trailing_delimiter and fields and fields[-1] == "":
+                fields = fields[:-1]
             if len(fields) != self.fields:
                 raise MeasurementError(self.path, f"{len(fields)} fields where the file has {self.fields}", line=number)
             for i, f in enumerate(fields):

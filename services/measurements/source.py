@@ -16,27 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from schemas import keys
+from services.config import FileSource
 from services.measurements import BLOCK_SAMPLES, Channel, MeasurementError, MeasurementFile, id_part, open_measurement, stream
-
-
-class FileSource(BaseModel):
-    """How to read a measurement file (the flags of ``add_file_arguments``)."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    file: Path
-    sample_rate: float | None = Field(None, gt=0, description="Hz; required where the file does not carry it")
-    channel: list[str] | None = Field(None, description="channels by name or 0-based index; default every channel")
-    gearbox: str | None = Field(None, description="gearbox id (default: the file's stem)")
-    tach_channel: str | None = Field(None, description="a pulse-train channel of the file: one pulse per pinion revolution")
-    tach_level: float | None = Field(None, description="threshold of the tach channel's rising edges (default: mid-range)")
-    start: float = Field(0.0, ge=0, description="seconds into the file to start at")
-    end: float | None = Field(None, gt=0, description="seconds into the file to stop at")
-    scale: float = Field(1.0, description="factor from the file's values to the units (e.g. V to m/s^2)")
-    units: str | None = Field(None, max_length=12, description="units of the scaled samples (default: the file's, or m/s^2)")
 
 
 SAMPLE_RATE_HELP = ("samples per second; required where the file does not carry it (CSV without a time column, "
