@@ -469,7 +469,6 @@ def learned_baselines(analysis: Analysis, name_of, path: Path) -> list[tuple[str
 
 
 def run(args) -> int:
-    from diagnostics.features import FEATURES
     from services.cli import UsageError
     from services.measurements import MeasurementError, format_of
 
@@ -524,10 +523,6 @@ def run(args) -> int:
         with opened:
             given = {g: baselines(ch.name) for g, ch in opened.gearboxes.items()}
             configs = {g: monitor_config_for(node, b, opened.sample_rate, f"--baseline {args.baseline}") for g, b in given.items()}
-            synchronous = [n for n in next(iter(configs.values())).features if n not in FEATURES]
-            if synchronous and opened.tach is None:
-                raise UsageError(f"{args.file}: {synchronous[0]} needs the shaft angle, and the file has no tach: "
-                                 "give --tach-channel, or time-domain features (" + " ".join(FEATURES) + ")")
             try:
                 analysis = analyze_file(opened, lambda g: configs[g], lambda g, channel: given[g], on_alarm)
             except MeasurementError as exc:

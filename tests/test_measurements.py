@@ -431,7 +431,7 @@ def test_baseline_refuses_files_of_different_rates_and_bad_files_writing_nothing
     assert r.returncode == 2 and "line 2000: 2 fields where the file has 3" in r.stderr and not out.exists(), r.stderr
 
 
-def test_a_tach_channel_feeds_the_synchronous_features_and_without_one_they_are_refused(tmp_path):
+def test_a_tach_channel_feeds_the_synchronous_features_and_without_one_the_tach_is_derived(tmp_path):
     from diagnostics.baseline import Baseline
 
     fs, shaft, teeth = 20000.0, 25.0, 14  # 800 samples a revolution
@@ -454,8 +454,12 @@ def test_a_tach_channel_feeds_the_synchronous_features_and_without_one_they_are_
     assert set(b.features) == {"std", "fm4"} and b.features["std"].n == 40 and b.features["fm4"].n == 39
     assert np.isfinite(b.features["fm4"].mu0)
     assert b.geometry.teeth == teeth and b.geometry.window == 1600
-    r = gearmon("analyze", path, *common, "--channel", "acc")
-    assert r.returncode == 2 and "fm4 needs the shaft angle, and the file has no tach" in r.stderr, r.stderr
+    # Without the tach channel (as most field data), the revolutions come from the mesh harmonic's phase.
+    derived = tmp_path / "derived.json"
+    r = gearmon("analyze", path, *common, "--channel", "acc", "--learn", 40, "--save-baseline", derived)
+    assert r.returncode == 0, r.stderr
+    d = Baseline.model_validate_json(derived.read_text())
+    assert d.features["fm4"].n >= 30 and np.isfinite(d.features["fm4"].mu0)
 
 
 def test_csv_exports_with_quotes_trailing_delimiters_and_a_latin1_header(tmp_path):
