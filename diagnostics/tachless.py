@@ -52,7 +52,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from diagnostics.errors import ParameterError, StateError
 
@@ -84,6 +83,13 @@ class DerivedTachSegment:
     @property
     def locked(self) -> bool:
         return self.angle is not None
+
+
+def _stage(history: np.ndarray, x: np.ndarray, reversed_taps: np.ndarray, take: np.ndarray):
+    """One FIR stage on a stream: its outputs where ``take`` (rows of buffer positions, one row per
+    output) says, the buffer being the history then ``x``; and the new history."""
+    buf = np.concatenate([history, x])
+    return buf[take] @ reversed_taps, buf[len(buf) - len(history) :]
 
 
 def _lowpass(numtaps_for: float, cutoff: float, fs: float, width: float) -> np.ndarray:
@@ -189,6 +195,15 @@ class TachlessTracker:
         self.acquire = max(acquire, 64, self.frame)
         # Phase points the oscillator's frequency is fitted to: the last 2 nominal revolutions.
         self._fit_points = max(8, int(2 * nominal_rev / d))
+        # Buffer positions of each output of a frame: stage A ends at every d-th sample, stage B at
+        # every stage-A output (a frame is a whole number of decimation steps).
+        na, nb = len(self._taps_a), len(self._taps_b)
+        self._take_a = (d - 1 + d * np.arange(self.frame // d))[:, None] + np.arange(na)[None, :]
+        self._take_b = np.arange(self.frame // d)[:, None] + np.arange(nb)[None, :]
+        # The parabola through the fit's points, equally spaced d samples apart, ending at u = 0:
+        # its coefficients are a fixed projection of the phases (least squares, computed once).
+        u = (np.arange(self._fit_points) - (self._fit_points - 1)) * d / fs
+        self._fit_projection = np.linalg.pinv(np.vander(u, 3))
         self.counters = {"locks": 0, "losses": 0, "failed_searches": 0, "pulses": 0}
         self.harmonic_followed: int | None = None  # the harmonic of the current (or last) lock
         self._reset(None)
@@ -335,10 +350,10 @@ class TachlessTracker:
         # frequency does not change the measured phase (the filters pass a straight line exactly).
         dev = psi - (start - self._grid + steps) * (self._f_lock / fs)
         mixed = x * np.exp(-2j * np.pi * np.mod(psi, 1.0))
-        y_a, self._hist_a = self._stage(self._hist_a, mixed, self._rev_a, d)
-        p_a, self._hist_pa = self._stage(self._hist_pa, dev, self._rev_a, d)
-        y_b, self._hist_b = self._stage(self._hist_b, y_a, self._rev_b, 1)
-        p_b, self._hist_pb = self._stage(self._hist_pb, p_a, self._rev_b, 1)
+        y_a, self._hist_a = _stage(self._hist_a, mixed, self._rev_a, self._take_a)
+        p_a, self._hist_pa = _stage(self._hist_pa, dev, self._rev_a, self._take_a)
+        y_b, self._hist_b = _stage(self._hist_b, y_a, self._rev_b, self._take_b)
+        p_b, self._hist_pb = _stage(self._hist_pb, p_a, self._rev_b, self._take_b)
         ends = start + d - 1 + d * np.arange(len(y_a))  # the sample each stage-A output ends at
         counts = self._outputs_a + 1 + np.arange(len(y_a))  # stage-A outputs so far, this one included
         self._outputs_a += len(y_a)
@@ -378,7 +393,11 @@ class TachlessTracker:
         if len(self._fit_c) < 3:
             return
         c = np.asarray(self._fit_c, dtype=np.float64)
-        a2, a1, _ = np.polyfit((c - c[-1]) / fs, np.asarray(self._fit_phi) - self._fit_phi[-1], 2)
+        phases = np.asarray(self._fit_phi) - self._fit_phi[-1]
+        if len(c) == self._fit_points:  # the usual case: the points' spacing is fixed
+            a2, a1, _ = self._fit_projection @ phases
+        else:
+            a2, a1, _ = np.polyfit((c - c[-1]) / fs, phases, 2)
         self._f_est = a1
         fc = a1 + 2 * a2 * (self._processed + 0.5 * self.frame - c[-1]) / fs
         # A slew limit at the fastest speed change expected: noise in a weak harmonic's phase must
@@ -389,14 +408,6 @@ class TachlessTracker:
             self._lose()
             return
         self._fc = fc
-
-    @staticmethod
-    def _stage(history: np.ndarray, x: np.ndarray, reversed_taps: np.ndarray, step: int):
-        """One FIR stage on a stream: the outputs at every ``step``-th sample of ``x`` (the last of
-        each step) and the new history."""
-        buf = np.concatenate([history, x])
-        y = sliding_window_view(buf, len(reversed_taps))[step - 1 :: step] @ reversed_taps
-        return y, buf[len(buf) - (len(reversed_taps) - 1) :]
 
     def _phase_points(self, centres: np.ndarray, y: np.ndarray, oscillator: np.ndarray) -> None:
         level = float(np.mean(np.abs(y)))

@@ -18,7 +18,7 @@ from study.paper import CASES, WINDOW_SIZE
 
 # Independent random streams: one per purpose, so that design and test data never share noise.
 ROLES = {"design": 0, "test": 1, "arl": 2, "snr": 3, "beyond_design": 4, "beyond_test": 5, "runup": 6, "monitor_check": 7,
-         "false_alarms": 8}
+         "false_alarms": 8, "tachless": 9}
 
 
 def noise_rng(seed: int, role: str, case: str, run: int) -> np.random.Generator:

@@ -258,3 +258,48 @@ def test_tach_none_with_synchronous_features_is_refused():
         MonitorConfig(features=["fm4"], tach="none")
     with pytest.raises(ValueError, match="Nyquist"):  # a derived tach must be possible for the geometry
         MonitorConfig(features=["fm4"], sample_rate=1000.0, shaft_hz=60.0, window=100)
+
+
+# -- at the command line ---------------------------------------------------------------------------
+
+
+def test_analyze_of_a_recording_without_a_tach_derives_it_for_the_synchronous_features(tmp_path, capsys):
+    """A recording of the simulated gearbox's acceleration alone (no tach channel): FM4 is learned
+    from the derived tach by default, and not at all when told to use only a tach channel."""
+    from gearmodel.gearbox import Gearbox
+    from gearmodel.parameters import GearParameters
+    from schemas import accel_chunk, keys
+    from services.cli import main
+    from services.recording import RecordingWriter, channel_spec_for, sensor_time_ns
+
+    x = Gearbox(GearParameters(), noise_var=0.001, seed=1).generate(int(3 * FS)).signal.astype(np.float32)
+    path = tmp_path / "notach.mcap"
+    writer = RecordingWriter(path)
+    for k, start in enumerate(range(0, x.size, 308)):
+        payload = accel_chunk.encode(start, FS, start / FS, x[start : start + 308])
+        writer.write(channel_spec_for(keys.accel("gb1")), payload, log_time=1_000_000_000 + k * 10_000_000,
+                     publish_time=sensor_time_ns("accel", payload))
+    writer.close()
+    assert main(["analyze", str(path), "--features", "fm4", "na4", "--learn", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "baseline learned at window" in out and "rejected 0" in out
+    assert main(["analyze", str(path), "--features", "fm4", "--learn", "10", "--tach", "channel"]) == 0
+    assert "baseline learned" not in capsys.readouterr().out  # no revolutions: nothing to learn from
+    assert main(["analyze", str(path), "--features", "fm4", "--tach", "none"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "tach 'none'" in err
+
+
+@pytest.mark.parametrize("command", ["monitor", "analyze"])
+def test_monitor_and_analyze_take_the_tach_flags(command):
+    from services.cli import build_parser
+    from services.config import MonitorNodeConfig, load
+
+    parser, _ = build_parser(command)
+    args = parser.parse_args((["run.mcap"] if command == "analyze" else [])
+                             + ["--tach", "derived", "--tach-harmonic", "3", "--features", "fm4"])
+    config = load(MonitorNodeConfig, args, "monitor").monitor_config()
+    assert (config.tach, config.tach_harmonic) == ("derived", 3)
+    assert config.tachless_tracker().harmonics == [3]
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--tach", "sometimes"])
