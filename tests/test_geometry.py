@@ -233,3 +233,28 @@ def test_analyze_and_monitor_refuse_a_baseline_of_another_geometry_in_one_line(t
     assert main(["analyze", str(recording), "--baseline", str(odd)]) == 0
     out = capsys.readouterr().out
     assert f"{2 * 25_000 // 2110} windows" in out and "rejected 0" in out
+
+
+def test_the_simulated_gearbox_at_a_rate_that_is_no_multiple_of_its_speed():
+    """25 kHz at 22 Hz is 1 136.36 samples per revolution: the channel tach's pulses fall on whole
+    samples only roughly, the windows are 2 revolutions rounded (2 273 samples), and the synchronous
+    features from the tach and from the derived tach agree."""
+    from diagnostics.monitor import ConditionMonitor, FeatureEvent, MonitorConfig
+    from gearmodel.gearbox import Gearbox
+    from gearmodel.parameters import GearParameters
+
+    block = Gearbox(GearParameters(fs=25_000.0), noise_var=0.001, seed=0).generate(int(4 * 25_000))
+    assert np.all(np.isin(np.diff(block.tach_indices), [1136, 1137]))
+    results = {}
+    for tach in ("channel", "derived"):
+        config = MonitorConfig(sample_rate=25_000.0, revolutions=2, features=["std", "fm0"], learn_windows=10, tach=tach)
+        assert config.window == 2273 and config.points_per_revolution == 1134
+        monitor = ConditionMonitor(config)
+        events = []
+        for start in range(0, block.signal.size, 250):
+            pulses = block.tach_indices[(block.tach_indices >= start) & (block.tach_indices < start + 250)]
+            events += monitor.push(start, block.signal[start : start + 250], pulses)
+        values = [e.values["fm0"] for e in events if isinstance(e, FeatureEvent) and e.start_sample > 25_000]
+        assert values and np.all(np.isfinite(values))
+        results[tach] = np.mean(values)
+    assert results["derived"] == pytest.approx(results["channel"], rel=0.01)
