@@ -143,6 +143,8 @@ class IngestConfig(FileSource, NodeConfig):
     speed: float = Field(1.0, gt=0.0, description="multiple of real time; inf publishes as fast as possible")
     chunk: int | None = Field(None, ge=1, le=1_000_000, description="samples per published chunk (default: 10 ms of samples)")
     status_period: float = Field(1.0, gt=0.0, description="wall seconds between status messages")
+    teeth: int | None = Field(None, ge=1, description="pinion teeth of the rig (recorded in the source record)")
+    shaft_hz: float | None = Field(None, gt=0, description="nominal pinion speed of the rig, Hz (recorded in the source record)")
 
     @field_validator("speed", mode="before")
     @classmethod

@@ -45,6 +45,10 @@ def configure(parser) -> None:
                         help="multiple of real time, or 'max' for as fast as possible (default: 1)")
     parser.add_argument("--chunk", type=int, default=None, metavar="SAMPLES",
                         help="samples per published chunk (default: 10 ms of samples)")
+    parser.add_argument("--teeth", type=int, default=None, metavar="N",
+                        help="pinion teeth of the rig, recorded in the source record (the monitor takes its own)")
+    parser.add_argument("--shaft-hz", type=float, default=None, metavar="F",
+                        help="nominal pinion speed of the rig in Hz, recorded in the source record")
     add_session_arguments(parser)
     add_config_argument(parser)
 
@@ -79,13 +83,15 @@ def main(config: IngestConfig, stop: threading.Event | None = None) -> int:
                 chunk=chunk, units=opened.units, speed=speed, duration_s=duration, file=str(opened.path.resolve()),
                 channel=channel.name, first_index=opened.start_index, started_wall_time_s=time.time(),
                 description={"format": m.format, "scale": config.scale,
-                             **({"tach_channel": opened.tach.name} if opened.tach is not None else {})},
+                             **({"tach_channel": opened.tach.name} if opened.tach is not None else {}),
+                             **{k: getattr(config, k) for k in ("teeth", "shaft_hz") if getattr(config, k) is not None}},
             )
             sensors[gearbox] = stack.enter_context(SensorPublisher(
                 session, gearbox, rate, units=opened.units, chunk=chunk, first_index=opened.start_index,
                 role="ingest", source=source, status_period=config.status_period, node=node))
         names = ", ".join(f"{g} <- {c.name}" for g, c in opened.gearboxes.items())
-        print(f"gearmon ingest: {opened.path} at {rate:g} Hz, speed {config.speed:g}: {names}", file=sys.stderr, flush=True)
+        pace = "max" if speed is None else f"{speed:g}x real time"
+        print(f"gearmon ingest: {opened.path} at {rate:g} Hz, speed {pace}: {names}", file=sys.stderr, flush=True)
         pacer = Pacer(config.speed)
         start = opened.start_index
         for gearbox, first, samples, pulses in opened.blocks(size=chunk):

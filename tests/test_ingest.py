@@ -205,3 +205,37 @@ def test_up_with_a_file_in_place_of_the_simulator_prints_the_alarms_analyze_find
     assert "published to its end" in r.stderr
     live = [json.loads(line) for line in (out / "alarms.jsonl").read_text().splitlines()]
     assert essentials(live) == essentials(expected)
+
+
+def test_ingest_answers_what_it_publishes_and_says_when_it_stops(tmp_path):
+    from schemas.messages import NodeStatus, Source
+
+    x = rig(10 * WINDOW, 0)  # 0.2 s at 20 kHz, published in real time
+    csv = tmp_path / "cell4.csv"
+    write_csv(csv, x, ["acc_a", "acc_b"])
+    router = f"tcp/127.0.0.1:{free_port()}"
+    statuses: list[bytes] = []
+    with open_session(zenoh_config(mode="router", listen=[router])), \
+            open_session(zenoh_config(connect=[router])) as session:
+        sub = session.declare_subscriber("gearmon/cell4.acc_b/status", lambda s: statuses.append(s.payload.to_bytes()))
+        ingest = NodeProcess("ingest", csv, "--sample-rate", FS, "--channel", "acc_b", "--channel", "acc_a",
+                             "--start", 0.05, "--end", 0.2, "--speed", 0.25, "--teeth", 23, "--shaft-hz", 24.5, "--connect", router)
+        try:
+            wait_alive(session, "ingest")
+            reply = next(r for r in session.get(keys.source("cell4.acc_b"), timeout=5.0) if r.ok is not None)
+            source = Source.model_validate_json(reply.ok.payload.to_bytes())
+            assert ingest.wait(60) == 0
+            deadline = time.monotonic() + 10
+            while not statuses or NodeStatus.model_validate_json(statuses[-1]).state != "stopped":
+                assert time.monotonic() < deadline, statuses
+                time.sleep(0.05)
+        finally:
+            if ingest.alive():
+                ingest.stop(10)
+        sub.undeclare()
+    assert source.role == "ingest" and source.file == str(csv.resolve()) and source.channel == "acc_b"
+    assert source.sample_rate == FS and source.chunk == 200 and source.first_index == 1000 and source.speed == 0.25
+    assert source.duration_s == pytest.approx((10 * WINDOW - 1000) / FS)  # a CSV's length is known from --end
+    assert source.description["teeth"] == 23 and source.description["shaft_hz"] == 24.5
+    last = NodeStatus.model_validate_json(statuses[-1])
+    assert last.role == "ingest" and last.counters["samples"] == 10 * WINDOW - 1000 and last.last_index == 10 * WINDOW - 1
