@@ -225,6 +225,17 @@ class TachlessTracker:
         """The shaft speed last measured (Hz), None before a lock."""
         return None if self._f_est is None else self._f_est / self.order
 
+    def describe(self) -> str:
+        """One line on what the tracker found (for a summary or a status)."""
+        c = self.counters
+        if not c["locks"]:
+            snr = "" if self.last_snr is None else f" (best search SNR {self.last_snr:.0f} < {self.min_snr:g})"
+            return (f"derived tach: no mesh harmonic found near {self.teeth} teeth x {self.shaft_hz:g} Hz +-"
+                    f"{self.speed_range:.0%}{snr}; the synchronous features had no revolutions")
+        speed = "" if self.speed_hz is None else f", last speed {self.speed_hz:.4g} Hz"
+        return (f"derived tach: harmonic {self.harmonic_followed} of the mesh followed, {c['pulses']} revolutions, "
+                f"{c['locks']} lock(s), {c['losses']} lost, {c['failed_searches']} failed search(es){speed}")
+
     def push(self, first_index: int, samples: np.ndarray) -> list[DerivedTachSegment]:
         """Feed a chunk (sample ``first_index`` first); the segments now finished, in order. A chunk
         that does not continue the stream ends the lock: what was held is passed on, the search

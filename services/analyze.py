@@ -67,6 +67,8 @@ class GearboxAnalysis:
     counters: dict[str, int] = field(default_factory=dict)
     baseline: object = None  # the diagnostics.baseline.Baseline monitored with (given or learned)
     channel: str | None = None  # the file's channel (a measurement file), for the baseline's name
+    missing: dict[str, str] = field(default_factory=dict)  # features left without a baseline, and why
+    tach: str | None = None  # what the derived tach found, when the revolutions came from the signal
 
 
 @dataclass
@@ -142,8 +144,10 @@ class Analyzer:
                 result.alarms.append(message)
                 if self.on_alarm is not None:
                     self.on_alarm(message)
-            elif topic == "baseline" and message.baseline is not None:
-                result.baseline_window = message.window_index
+            elif topic == "baseline":
+                if message.baseline is not None:
+                    result.baseline_window = message.window_index
+                result.missing = dict(message.missing)
             elif topic == "feature" and self.on_feature is not None:
                 self.on_feature(gearbox, message())
         self._pending[gearbox] = 0
@@ -158,6 +162,8 @@ class Analyzer:
             result.windows = stream.counters["windows"]
             result.samples = stream.counters["samples"]
             result.sample_rate = stream.sample_rate
+            tracker = stream.monitor.tracker
+            result.tach = None if tracker is None else tracker.describe()
             result.baseline = stream.monitor.baseline
         return Analysis(self.results, seconds, truncated, stop_reason)
 
@@ -309,6 +315,10 @@ def summary_lines(analysis: Analysis) -> list[str]:
             f"rejected {g.counters.get('rejected', 0)}"
             + (f"; baseline learned at window {g.baseline_window}" if g.baseline_window is not None else "")
         )
+        if g.tach is not None:
+            lines.append(f"{g.gearbox}: {g.tach}")
+        if g.missing:
+            lines.append(f"{g.gearbox}: not charted: " + "; ".join(f"{n} ({why})" for n, why in g.missing.items()))
     rate = sensor / analysis.seconds if analysis.seconds > 0 else float("inf")
     lines.append(f"analysed {sensor:.3f} s of signal in {analysis.seconds:.3f} s ({rate:.0f}x real time)")
     if analysis.truncated:
