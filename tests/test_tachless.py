@@ -272,14 +272,18 @@ def test_analyze_of_a_recording_without_a_tach_derives_it_for_the_synchronous_fe
     from services.cli import main
     from services.recording import RecordingWriter, channel_spec_for, sensor_time_ns
 
-    x = Gearbox(GearParameters(), noise_var=0.001, seed=1).generate(int(3 * FS)).signal.astype(np.float32)
-    path = tmp_path / "notach.mcap"
-    writer = RecordingWriter(path)
-    for k, start in enumerate(range(0, x.size, 308)):
-        payload = accel_chunk.encode(start, FS, start / FS, x[start : start + 308])
-        writer.write(channel_spec_for(keys.accel("gb1")), payload, log_time=1_000_000_000 + k * 10_000_000,
-                     publish_time=sensor_time_ns("accel", payload))
-    writer.close()
+    def write(path, x):
+        """A recording of x as gb1's acceleration alone, in 10 ms chunks."""
+        writer = RecordingWriter(path)
+        for k, start in enumerate(range(0, x.size, 308)):
+            payload = accel_chunk.encode(start, FS, start / FS, x[start : start + 308].astype(np.float32))
+            writer.write(channel_spec_for(keys.accel("gb1")), payload, log_time=1_000_000_000 + k * 10_000_000,
+                         publish_time=sensor_time_ns("accel", payload))
+        writer.close()
+        return path
+
+    x = Gearbox(GearParameters(), noise_var=0.001, seed=1).generate(int(3 * FS)).signal
+    path = write(tmp_path / "notach.mcap", x)
     assert main(["analyze", str(path), "--features", "fm4", "na4", "--learn", "10"]) == 0
     out = capsys.readouterr().out
     assert "baseline learned at window" in out and "rejected 0" in out
@@ -287,14 +291,7 @@ def test_analyze_of_a_recording_without_a_tach_derives_it_for_the_synchronous_fe
     assert main(["analyze", str(path), "--features", "fm4", "--learn", "10", "--tach", "channel"]) == 0
     assert "baseline learned" not in capsys.readouterr().out  # no revolutions: nothing to learn from
     # A harmonic the search cannot find: said, with the features left uncharted.
-    noise = tmp_path / "noise.mcap"
-    writer = RecordingWriter(noise)
-    y = np.random.default_rng(2).normal(0.0, 0.08, x.size).astype(np.float32)
-    for k, start in enumerate(range(0, y.size, 308)):
-        payload = accel_chunk.encode(start, FS, start / FS, y[start : start + 308])
-        writer.write(channel_spec_for(keys.accel("gb1")), payload, log_time=1_000_000_000 + k * 10_000_000,
-                     publish_time=sensor_time_ns("accel", payload))
-    writer.close()
+    noise = write(tmp_path / "noise.mcap", np.random.default_rng(2).normal(0.0, 0.08, x.size))
     assert main(["analyze", str(noise), "--features", "std", "fm4", "--learn", "10"]) == 0
     out = capsys.readouterr().out
     assert "gb1: derived tach: no mesh harmonic found near 14 teeth x 22 Hz" in out
