@@ -16,7 +16,7 @@ import math
 import re
 import tomllib
 from pathlib import Path
-from typing import TypeVar
+from typing import Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -30,11 +30,15 @@ from services.session import DEFAULT_CONNECT, zenoh_config
 STREAM_RATE_HELP = "the stream's sample rate in Hz, refusing any other (default: the rate its chunks carry)"
 
 
+LogLevel = Literal["error", "warn", "info", "debug", "trace"]  # services.logs.LEVELS
+
+
 class NodeConfig(BaseModel):
     """What every node shares: how it reaches Zenoh."""
 
     model_config = ConfigDict(extra="forbid")
 
+    log_level: LogLevel = Field("info", description="least severe stderr lines shown (services/logs.py)")
     # None: the endpoints of the --zenoh-config file, or DEFAULT_CONNECT without a file.
     connect: list[str] | None = Field(None, description=f"router endpoints (default {DEFAULT_CONNECT})")
     listen: list[str] | None = None
@@ -281,6 +285,7 @@ class UpConfig(BaseModel):
     detector: Path | None = Field(None, description="detector preset passed to the monitor (its learn windows unless --learn)")
     record: bool = True
     view: bool = True
+    log_level: LogLevel = Field("info", description="least severe stderr lines shown, also passed to every node")
     # A measurement file in place of the simulator (gearmon ingest), with its reading options.
     file: Path | None = Field(None, description="a measurement file published by gearmon ingest instead of the simulator")
     sample_rate: float | None = Field(None, gt=0, description="the file's sample rate, where it does not carry it")
@@ -331,9 +336,21 @@ Model = TypeVar("Model", bound=BaseModel)
 
 
 def add_config_argument(parser: argparse.ArgumentParser) -> None:
+    """--config, and --log-level (services.logs), which every node takes."""
     parser.add_argument(
         "--config", metavar="FILE.toml", default=None,
         help="settings file (top-level keys for every node, a [<command>] table for this one); flags override it",
+    )
+    add_log_level_argument(parser)
+
+
+def add_log_level_argument(parser: argparse.ArgumentParser) -> None:
+    from services.logs import DEFAULT_LEVEL, LEVELS
+
+    parser.add_argument(
+        "--log-level", choices=LEVELS, default=None,
+        help=f"the least severe lines shown on stderr, every line time-stamped (default: {DEFAULT_LEVEL}); "
+        "debug and trace add Zenoh's own log (RUST_LOG, when set, decides Zenoh's instead)",
     )
 
 
@@ -397,7 +414,7 @@ def load(model: type[Model], args: argparse.Namespace, section: str) -> Model:
         k: v for k, v in vars(args).items() if v is not None and k in model.model_fields
     }
     try:
-        return model.model_validate({**from_file, **from_flags})
+        settings = model.model_validate({**from_file, **from_flags})
     except ValidationError as exc:
         problems = []
         for err in exc.errors():
@@ -411,6 +428,12 @@ def load(model: type[Model], args: argparse.Namespace, section: str) -> Model:
             )
             problems.append(f"field '{field}' ({source}): {err['msg'].removeprefix('Value error, ')}")
         raise UsageError("; ".join(problems)) from None
+    level = getattr(settings, "log_level", None)
+    if level is not None:  # a node: its stderr time-stamped and filtered, Zenoh's log on
+        from services.logs import configure
+
+        configure(level)
+    return settings
 
 
 def features_help(default: str = "std") -> str:

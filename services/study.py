@@ -21,6 +21,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 from services.cli import UsageError, make_directory
+from services.logs import progress_enabled
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -32,7 +33,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="seed of every noise realisation (default 0); the same seed gives the same report")
     parser.add_argument("--quick", action="store_true",
                         help="CI sizes: 50 runs, shorter comparisons and run-up (under a minute)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar on stderr (there is none when stderr is not a terminal)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,9 +47,9 @@ def run(args: argparse.Namespace) -> int:
     out = args.out
     make_directory(out, "--out")
     if args.quick:
-        config = StudyConfig.quick_sizes(out, seed=args.seed, runs=args.runs, progress=not args.no_progress)
+        config = StudyConfig.quick_sizes(out, seed=args.seed, runs=args.runs, progress=not args.no_progress and progress_enabled())
     else:
-        config = StudyConfig(out=out, seed=args.seed, runs=args.runs or 1000, progress=not args.no_progress)
+        config = StudyConfig(out=out, seed=args.seed, runs=args.runs or 1000, progress=not args.no_progress and progress_enabled())
     results = main(config)
     best = results["best_detector"].get("10000")
     print(f"report: {out / 'report.md'}  {out / 'report.html'}  {out / 'results.json'}")

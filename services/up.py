@@ -29,7 +29,8 @@ import time
 from pathlib import Path
 
 from schemas import keys
-from services.config import UpConfig, default_help
+from services.config import UpConfig, add_log_level_argument, default_help
+from services.logs import unstamped
 
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -74,7 +75,7 @@ class NodeProcess:
                 log.write(line)
                 log.flush()
             if line.strip():
-                self.last_line = line.decode(errors="replace").strip()
+                self.last_line = unstamped(line.decode(errors="replace").strip())
 
     def why(self) -> str:
         """The exit code and the last line the node wrote to stderr (once it has exited)."""
@@ -187,6 +188,7 @@ def configure(parser) -> None:
                         help="do not start the recorder")
     parser.add_argument("--no-view", dest="view", action="store_false", default=None,
                         help="do not start the viewer")
+    add_log_level_argument(parser)
 
 
 def _available(module: str) -> bool:
@@ -224,7 +226,8 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None, gearbo
     out = out or sys.stdout
     config.out.mkdir(parents=True, exist_ok=True)
     state_dir = config.out / "state"
-    connect = ["--connect", config.listen]
+    # What every node is given: the router to connect to, and the log level.
+    connect = ["--connect", config.listen, "--log-level", config.log_level]
     host, port = tcp_host_port(config.listen)
     speed = "max" if math.isinf(config.speed) else f"{config.speed:g}"
     log = open(config.out / "nodes.log", "ab")
@@ -237,7 +240,7 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None, gearbo
 
     failed = None
     try:
-        router = NodeProcess("router", "--listen", config.listen, **logged)
+        router = NodeProcess("router", "--listen", config.listen, "--log-level", config.log_level, **logged)
         nodes.append(router)
         wait_for_port(host, port, process=router)
         say(f"router on {config.listen}")

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from services.logs import unstamped
 from test_reliability_harness import GEARMON, wait_for
 
 
@@ -191,7 +192,7 @@ def test_a_node_waiting_for_its_router_says_so_again_and_again(tmp_path):
             line = proc.stderr.readline()
             if not line:
                 break
-            lines.append((time.monotonic() - started, line.strip()))
+            lines.append((time.monotonic() - started, unstamped(line.strip())))
     finally:
         proc.send_signal(signal.SIGINT)
         code, _, stray = finish(proc, ["alarms"])

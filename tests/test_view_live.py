@@ -14,6 +14,7 @@ import pytest
 
 from diagnostics.baseline import Baseline
 from schemas import accel_chunk
+from services.logs import unstamped
 from services.recording import RecordingReader
 from services.rerun_layout import GearboxPaths
 from services.up import NodeProcess, free_port, wait_for_port
@@ -229,7 +230,7 @@ def test_spawn_without_a_display_is_one_clear_error():
     proc = subprocess.run([GEARMON, "view", "--spawn", "--grpc-port", str(free_port()),
                            "--connect", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
-    assert proc.stderr.splitlines()[-1].startswith("gearmon view: error: the native Rerun viewer (is there a display?")
+    assert unstamped(proc.stderr.splitlines()[-1]).startswith("gearmon view: error: the native Rerun viewer (is there a display?")
 
 
 def test_the_view_publishes_its_own_status_with_its_drop_counts(live_run):
