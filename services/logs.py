@@ -103,11 +103,11 @@ class StampedStream(io.TextIOBase):
 
 
 def configure(level: str = DEFAULT_LEVEL) -> None:
-    """Time-stamp and filter this process's stderr at ``level``, start Zenoh's log (from RUST_LOG
-    if it is set, else at the matching level) and Python's logging. Called once a node's settings
+    """Time-stamp and filter this process's stderr at ``level``, set Python's logging to it and
+    Zenoh's log to start at the matching level (start_zenoh_log). Called once a node's settings
     are known (services.config.load); again with another level, it changes the level. Only in the
 `gearmon` command itself (for_command_line)."""
-    global _configured, _zenoh_started
+    global _configured
     if level not in _RANK:
         raise ValueError(f"log level must be one of {', '.join(LEVELS)}, got {level!r}")
     if not _command_line or not (sys.stderr is sys.__stderr__ or isinstance(sys.stderr, StampedStream)):
@@ -125,14 +125,23 @@ def configure(level: str = DEFAULT_LEVEL) -> None:
         root.addHandler(handler)
     root.setLevel(_PYTHON_LEVEL[level])
     _configured = level
-    if not _zenoh_started:
-        import zenoh
 
-        _stdout_apart_from_fd_1()
-        # Zenoh's log is written from Rust to file descriptor 1, with its own time stamps; it can be
-        # started once per process.
-        zenoh.init_log_from_env_or(_ZENOH_LEVEL[level])
-        _zenoh_started = True
+
+def start_zenoh_log() -> None:
+    """Start Zenoh's own log at the configured level (RUST_LOG, when set, instead); once per
+    process, and only in a node configured by configure(). services.session calls it once the
+    session is open, or as soon as the node says it is still waiting for its router: a session that
+    cannot open at all (a port in use, a missing certificate) is one gearmon line that gives
+    Zenoh's reason, not that line and Zenoh's error besides; everything after is Zenoh's to say."""
+    global _zenoh_started
+    if _configured is None or _zenoh_started:
+        return
+    import zenoh
+
+    _stdout_apart_from_fd_1()
+    # Zenoh's log is written from Rust to file descriptor 1, with its own time stamps.
+    zenoh.init_log_from_env_or(_ZENOH_LEVEL[_configured])
+    _zenoh_started = True
 
 
 def _stdout_apart_from_fd_1() -> None:

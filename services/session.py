@@ -25,6 +25,7 @@ from pathlib import Path
 import zenoh
 
 from services.cli import UsageError
+from services.logs import start_zenoh_log
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 _RUST_LOCATION = re.compile(r"\s+at /\S+\.rs:\d+\.?")
@@ -176,6 +177,7 @@ def _say_waiting(config: zenoh.Config, waited: float) -> None:
     sys.stderr.write(f"{cli.program}: waiting for the router at {where}: not connected after {waited:.0f} s "
                      f"(still trying; check that it runs and the address, certificates and access rules)\n")
     sys.stderr.flush()
+    start_zenoh_log()  # from now on, Zenoh says why (a refused certificate, an access rule)
 
 
 def _open(config: zenoh.Config) -> zenoh.Session:
@@ -232,6 +234,7 @@ def open_session(config: zenoh.Config, drain_timeout: float = 5.0) -> Iterator[z
         session = _open(config)
     except zenoh.ZError as exc:
         raise UsageError(f"cannot open the Zenoh session: {zenoh_reason(exc)}") from None
+    start_zenoh_log()  # a node's Zenoh log: TLS, access control and connection warnings
     try:
         yield session
     finally:
