@@ -29,8 +29,9 @@ import numpy as np  # noqa: E402
 
 from diagnostics.arl import cusum_arl, ewma_arl, monte_carlo_arl, shewhart_arl  # noqa: E402
 from diagnostics.charts import CusumChart, EwmaChart, ShewhartChart  # noqa: E402
+from schemas.geometry import PAPER_WINDOW  # noqa: E402
 
-WINDOW = 2800
+WINDOW = PAPER_WINDOW
 
 
 def _std_only(windows: np.ndarray):

@@ -30,8 +30,9 @@ from diagnostics.indicators import GEAR_INDICATORS, tooth_sector_projection  # n
 from diagnostics.monitor import ConditionMonitor, MonitorConfig, tooth_feature_names  # noqa: E402
 from diagnostics.signature import crack_signature_projection  # noqa: E402
 from diagnostics.synchronous import angle_resample, decompose, synchronous_average  # noqa: E402
+from schemas.geometry import PAPER_POINTS_PER_REVOLUTION, PAPER_TEETH, PAPER_WINDOW  # noqa: E402
 
-WINDOW, REV, TEETH = 2800, 1400, 14
+WINDOW, REV, TEETH = PAPER_WINDOW, PAPER_POINTS_PER_REVOLUTION, PAPER_TEETH
 
 
 def _signal(windows: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -41,12 +41,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from schemas import accel_chunk, keys  # noqa: E402
+from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_WINDOW  # noqa: E402
 from schemas.messages import ChartPoint, FeatureSample, NodeStatus, Tach  # noqa: E402
 from services.recording import COMPRESSIONS, RecordingReader, RecordingWriter, channel_spec_for  # noqa: E402
 
-FS = 30800.0
+FS = PAPER_SAMPLE_RATE
 CHUNK = 308  # 10 ms, the simulator's default
-WINDOW = 2800
+WINDOW = PAPER_WINDOW
 
 
 def signal_samples(n: int, seed: int = 0) -> np.ndarray:
@@ -83,7 +84,7 @@ def gearbox_traffic(seconds: float, gearbox: str = "gb1", seed: int = 0) -> list
                     gearbox=gearbox, chart=chart, feature="std", window_index=w, window_start_s=ws, window_end_s=we,
                     x=value, statistic=value, cl=0.0784, ucl=0.0869, lcl=0.0699, out_of_control=False,
                 ).model_dump_json().encode(), t0 + sensor, round(we * 1e9)))
-        if end // 30800 > start // 30800:
+        if end // int(FS) > start // int(FS):
             out.append((keys.status(gearbox), NodeStatus(
                 gearbox=gearbox, node="monitor-bench", role="monitor", state="monitoring",
                 counters={"chunks": start // CHUNK}, wall_time_s=(t0 + sensor) / 1e9).model_dump_json().encode(),

@@ -18,6 +18,7 @@ import time
 from gearmodel.gearbox import Gearbox
 from gearmodel.parameters import GearParameters
 from schemas import accel_chunk
+from schemas.geometry import PAPER_SAMPLE_RATE
 from schemas.messages import Tach
 from services.sim import ChunkFeed, model_block
 
@@ -37,8 +38,8 @@ def from_blocks(gearbox: Gearbox, n_chunks: int) -> None:
 
 
 def _publishable(first, first_t, signal, pulses) -> None:
-    accel_chunk.encode(int(first), 30800.0, first_t, signal)
-    Tach(gearbox="g", sample_rate=30800.0, block_start_index=int(first), block_end_index=int(first) + len(signal),
+    accel_chunk.encode(int(first), PAPER_SAMPLE_RATE, first_t, signal)
+    Tach(gearbox="g", sample_rate=PAPER_SAMPLE_RATE, block_start_index=int(first), block_end_index=int(first) + len(signal),
          pulse_indices=[int(i) for i in pulses]).model_dump_json().encode()
 
 

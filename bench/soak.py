@@ -40,8 +40,10 @@ from pathlib import Path
 
 import zenoh
 
+from schemas.geometry import PAPER_SAMPLE_RATE
+
 GEARMON = str(Path(sys.executable).with_name("gearmon"))
-FS = 30800.0
+FS = PAPER_SAMPLE_RATE
 
 
 def free_port() -> int:

@@ -45,11 +45,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from schemas import accel_chunk, keys  # noqa: E402
+from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_WINDOW  # noqa: E402
 from services.up import NodeProcess, free_port, wait_for_port  # noqa: E402
 
-FS = 30800.0
+FS = PAPER_SAMPLE_RATE
 CHUNK = 308
-WINDOW = 2800
+WINDOW = PAPER_WINDOW
 SIGMA = 0.078  # the healthy STD of the paper's signal
 
 

@@ -29,8 +29,9 @@ import numpy as np  # noqa: E402
 from diagnostics.features import FEATURES  # noqa: E402
 from diagnostics.monitor import ConditionMonitor, MonitorConfig  # noqa: E402
 from diagnostics.tachless import TachlessTracker  # noqa: E402
+from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ, PAPER_TEETH, PAPER_WINDOW  # noqa: E402
 
-WINDOW, CHUNK, FS = 2800, 308, 30_800.0
+WINDOW, CHUNK, FS = PAPER_WINDOW, 308, PAPER_SAMPLE_RATE
 
 
 def signal(windows: int):
@@ -49,7 +50,7 @@ def case_std(x, _tach):
 
 def case_tracker(harmonic):
     def run(x, _tach):
-        tracker = TachlessTracker(FS, 14, 22.0, harmonic=harmonic)
+        tracker = TachlessTracker(FS, PAPER_TEETH, PAPER_SHAFT_HZ, harmonic=harmonic)
         for start in range(0, x.size, CHUNK):
             tracker.push(start, x[start : start + CHUNK])
 

@@ -28,11 +28,12 @@ import numpy as np
 import rerun as rr
 
 from schemas import accel_chunk
+from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_WINDOW
 from schemas.messages import ChartPoint, FeatureSample, Tach
 from services.rerun_layout import SENSOR_TIME
 from services.view import Inbox, RerunView, Sinks, ViewConfig, new_recording
 
-FS, CHUNK, WINDOW = 30800.0, 308, 2800
+FS, CHUNK, WINDOW = PAPER_SAMPLE_RATE, 308, PAPER_WINDOW
 
 
 def traffic(seconds: int) -> list[tuple[str, bytes]]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from schemas.geometry import PAPER_SAMPLE_RATE
 from study.cases import noise_rng
 from study.paper import WINDOW_SIZE
 
@@ -37,7 +38,7 @@ def alarms_per_hour(config, seed: int, runs: int, hours: float = 1.0) -> dict:
     """Raised alarms per hour of monitoring, per run (each run its own phase I and noise)."""
     from diagnostics.monitor import AlarmEvent, ConditionMonitor
 
-    fs = 30800.0
+    fs = PAPER_SAMPLE_RATE
     per_hour = round(hours * 3600 * fs / WINDOW_SIZE)
     windows = config.learn_windows + per_hour
     counts = []

@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from schemas.geometry import PAPER_SAMPLE_RATE
 from study.cases import noise_rng, read_only
 from study.paper import WINDOW_SIZE
 
@@ -44,8 +45,8 @@ def check(option: dict | None, seed: int, runs: int, noise_var: float, crack: fl
         x = clean + np.sqrt(noise_var) * noise_rng(seed, "monitor_check", f"crack_{crack:g}", r).standard_normal(clean.size)
         monitor = ConditionMonitor(config)
         hit = None
-        for start in range(0, x.size, 30800):
-            stop = min(start + 30800, x.size)
+        for start in range(0, x.size, int(PAPER_SAMPLE_RATE)):  # one-second chunks
+            stop = min(start + int(PAPER_SAMPLE_RATE), x.size)
             for e in monitor.push(start, x[start:stop], tach[(tach >= start) & (tach < stop)]):
                 if hit is None and isinstance(e, AlarmEvent) and e.transition == "raised":
                     hit = (e.start_sample - onset) // WINDOW_SIZE + 1

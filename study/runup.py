@@ -19,11 +19,12 @@ from collections.abc import Callable
 
 import numpy as np
 
+from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ
 from study.cases import noise_rng, read_only
 from study.paper import CASES
 
 WINDOW = 6160  # samples: two revolutions at 10 Hz, 4.4 at 22 Hz
-LOW_HZ, HIGH_HZ = 10.0, 22.0
+LOW_HZ, HIGH_HZ = 10.0, PAPER_SHAFT_HZ
 LOAD_BEFORE, LOAD_AFTER = 0.6, 1.0
 FEATURES = ("std", "fm4")
 CHART_LABELS = {"shewhart": "Shewhart", "ewma": "EWMA"}
@@ -74,7 +75,7 @@ def monitor_config(arl0: float):
     )
 
 
-def run_monitor(monitor, signal: np.ndarray, tach: np.ndarray, chunk: int = 30800):
+def run_monitor(monitor, signal: np.ndarray, tach: np.ndarray, chunk: int = int(PAPER_SAMPLE_RATE)):
     """Push a stream through a monitor in chunks; (feature, chart) -> list of chart points in order."""
     from diagnostics.monitor import BaselineEvent, ChartEvent
 
@@ -104,7 +105,7 @@ def study(seed: int, runs: int, noise_var: float, quick: bool,
     ramp_s = 8.0 if quick else 30.0
     hold_s = 2.0 if quick else 5.0
     config = monitor_config(arl0)
-    steady_clean, steady_tach, fs = simulate(0.0, config.learn_windows * WINDOW / 30800.0 + 0.01, None)
+    steady_clean, steady_tach, fs = simulate(0.0, config.learn_windows * WINDOW / PAPER_SAMPLE_RATE + 0.01, None)
     clean = {case: simulate(CASES[case], ramp_s + hold_s, ramp_s) for case in ("healthy", "crack3")}
     n_windows = clean["healthy"][0].size // WINDOW
     learn = {"steady": (config, steady_clean, steady_tach),

@@ -33,9 +33,10 @@ import time
 
 import numpy as np
 
+from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_TEETH
 from study.cases import noise_rng, read_only
 
-FS = 30_800.0
+FS = PAPER_SAMPLE_RATE
 SECONDS = 6.0  # of the steady and fluctuating scenarios
 FLUCTUATIONS = ((0.01, 1.0), (0.02, 2.0), (0.05, 0.5), (0.01, 15.0))  # (fraction, Hz)
 NOISE_VARS = (0.001, 0.01, 0.1, 1.0, 10.0)
@@ -92,7 +93,7 @@ def track(x: np.ndarray, told_hz: float, harmonic: int | None, chunk: int = 308)
     """Push x through a tracker in chunks (the simulator's 10 ms); (tracker, segments)."""
     from diagnostics.tachless import TachlessTracker
 
-    tracker = TachlessTracker(FS, 14, told_hz, harmonic=harmonic)
+    tracker = TachlessTracker(FS, PAPER_TEETH, told_hz, harmonic=harmonic)
     segments = []
     for start in range(0, x.size, chunk):
         segments += tracker.push(start, x[start : start + chunk])
