@@ -2,13 +2,21 @@
 #
 #   python deploy/make_certs.py deploy/certs router sim monitor record alarms view replay
 #   docker compose up --build                 # router, two simulated gearboxes, monitor, alarms, recorder
-#   docker compose --profile scale-out up     # + a second monitor taking the gb-b* gearboxes
+#   docker compose -f compose.yaml -f deploy/compose.scale-out.yaml up   # two monitors split the gearboxes
+#
+# The router's port 7447 is published on 127.0.0.1 only; GEARMON_ROUTER_PUBLISH=0.0.0.0:7447 (or
+# an address of this host) lets other hosts connect. Every file mounted from the host must exist
+# (`create_host_path: false`): a missing certificate stops `docker compose up` with an error
+# instead of becoming an empty directory in the container.
 #
 # All links are mutual TLS with per-node certificates (common name = node name, which the router's
 # access control in deploy/router.json5 uses to grant each role only the keys it publishes).
 # Only the router publishes a port. Multi-host: run the router (or a chain of them, see
 # deploy/edge-router.json5 and docs/streaming.md) where the nodes of each site can reach it, and
 # point each node's deploy/client.json5 at its site's router.
+
+x-ca: &ca {type: bind, source: ./deploy/certs/ca.pem, target: /certs/ca.pem, read_only: true, bind: {create_host_path: false}}
+x-client: &client {type: bind, source: ./deploy/client.json5, target: /deploy/client.json5, read_only: true, bind: {create_host_path: false}}
 
 x-gearmon: &gearmon
   build:
@@ -26,12 +34,12 @@ services:
     init: true
     restart: unless-stopped
     ports:
-      - "7447:7447"          # tls/[::]:7447 inside; mTLS refuses clients without a gearmon certificate
+      - "${GEARMON_ROUTER_PUBLISH:-127.0.0.1:7447}:7447"   # tls/[::]:7447 inside; mTLS refuses clients without a gearmon certificate
     volumes:
-      - ./deploy/router.json5:/deploy/router.json5:ro
-      - ./deploy/certs/ca.pem:/certs/ca.pem:ro
-      - ./deploy/certs/router.pem:/certs/router.pem:ro
-      - ./deploy/certs/router.key:/certs/router.key:ro
+      - {type: bind, source: ./deploy/router.json5, target: /deploy/router.json5, read_only: true, bind: {create_host_path: false}}
+      - *ca
+      - {type: bind, source: ./deploy/certs/router.pem, target: /certs/router.pem, read_only: true, bind: {create_host_path: false}}
+      - {type: bind, source: ./deploy/certs/router.key, target: /certs/router.key, read_only: true, bind: {create_host_path: false}}
     networks:
       gearmon:
         aliases: [central]
@@ -40,10 +48,10 @@ services:
     <<: *gearmon
     command: ["sim", "--gearbox", "gb-a1", "--crack", "0.10", "--onset", "60", "--zenoh-config", "/deploy/client.json5"]
     volumes: &sim-volumes
-      - ./deploy/client.json5:/deploy/client.json5:ro
-      - ./deploy/certs/ca.pem:/certs/ca.pem:ro
-      - ./deploy/certs/sim.pem:/certs/node.pem:ro
-      - ./deploy/certs/sim.key:/certs/node.key:ro
+      - *client
+      - *ca
+      - {type: bind, source: ./deploy/certs/sim.pem, target: /certs/node.pem, read_only: true, bind: {create_host_path: false}}
+      - {type: bind, source: ./deploy/certs/sim.key, target: /certs/node.key, read_only: true, bind: {create_host_path: false}}
 
   sim-gb-b1:
     <<: *gearmon
@@ -52,36 +60,25 @@ services:
 
   monitor:
     <<: *gearmon
-    # Without the scale-out profile this one monitor takes every gearbox; with it, set
-    # GEARMON_MONITOR_PATTERN=gb-a* so the two monitors split the gearboxes by key pattern.
-    command: ["monitor", "--gearbox", "${GEARMON_MONITOR_PATTERN:-*}", "--state-dir", "/data/state",
+    # This one monitor takes every gearbox; deploy/compose.scale-out.yaml makes it take gb-a* and
+    # adds a second one for gb-b*, so that no gearbox is ever monitored twice (duplicate alarms).
+    command: ["monitor", "--gearbox", "*", "--state-dir", "/data/state",
               "--zenoh-config", "/deploy/client.json5"]
     volumes:
       - monitor-state:/data/state          # learned baselines and chart state survive restarts
-      - ./deploy/client.json5:/deploy/client.json5:ro
-      - ./deploy/certs/ca.pem:/certs/ca.pem:ro
-      - ./deploy/certs/monitor.pem:/certs/node.pem:ro
-      - ./deploy/certs/monitor.key:/certs/node.key:ro
-
-  monitor-b:
-    <<: *gearmon
-    profiles: [scale-out]
-    command: ["monitor", "--gearbox", "gb-b*", "--state-dir", "/data/state", "--zenoh-config", "/deploy/client.json5"]
-    volumes:
-      - monitor-b-state:/data/state
-      - ./deploy/client.json5:/deploy/client.json5:ro
-      - ./deploy/certs/ca.pem:/certs/ca.pem:ro
-      - ./deploy/certs/monitor.pem:/certs/node.pem:ro
-      - ./deploy/certs/monitor.key:/certs/node.key:ro
+      - *client
+      - *ca
+      - {type: bind, source: ./deploy/certs/monitor.pem, target: /certs/node.pem, read_only: true, bind: {create_host_path: false}}
+      - {type: bind, source: ./deploy/certs/monitor.key, target: /certs/node.key, read_only: true, bind: {create_host_path: false}}
 
   alarms:
     <<: *gearmon
     command: ["alarms", "--gearbox", "*", "--zenoh-config", "/deploy/client.json5"]
     volumes:
-      - ./deploy/client.json5:/deploy/client.json5:ro
-      - ./deploy/certs/ca.pem:/certs/ca.pem:ro
-      - ./deploy/certs/alarms.pem:/certs/node.pem:ro
-      - ./deploy/certs/alarms.key:/certs/node.key:ro
+      - *client
+      - *ca
+      - {type: bind, source: ./deploy/certs/alarms.pem, target: /certs/node.pem, read_only: true, bind: {create_host_path: false}}
+      - {type: bind, source: ./deploy/certs/alarms.key, target: /certs/node.key, read_only: true, bind: {create_host_path: false}}
 
   record:
     <<: *gearmon
@@ -89,14 +86,13 @@ services:
               "--zenoh-config", "/deploy/client.json5"]
     volumes:
       - recordings:/data/recordings
-      - ./deploy/client.json5:/deploy/client.json5:ro
-      - ./deploy/certs/ca.pem:/certs/ca.pem:ro
-      - ./deploy/certs/record.pem:/certs/node.pem:ro
-      - ./deploy/certs/record.key:/certs/node.key:ro
+      - *client
+      - *ca
+      - {type: bind, source: ./deploy/certs/record.pem, target: /certs/node.pem, read_only: true, bind: {create_host_path: false}}
+      - {type: bind, source: ./deploy/certs/record.key, target: /certs/node.key, read_only: true, bind: {create_host_path: false}}
 
 volumes:
   monitor-state:
-  monitor-b-state:
   recordings:
 
 networks:
