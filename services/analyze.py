@@ -247,7 +247,7 @@ def analyze(
     return analysis
 
 
-def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None, on_feature=None) -> Analysis:
+def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None, on_feature=None, progress=None) -> Analysis:
     """Analyse each channel of a measurement file (a services.config.FileSource, or
     an OpenedSource) as its own gearbox stream.
 
@@ -255,7 +255,8 @@ def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None, on_f
     MonitorConfig; ``baseline``: a Baseline for every stream, a callable (gearbox, channel name) -> Baseline | None,
     or None to learn it in phase I. The samples go through the binary chunk codec on the way in,
     exactly as `gearmon ingest` publishes them (float32), so the alarms equal those of ingest ->
-    monitor. ``on_feature(gearbox, FeatureSample)``: called with every window's features.
+    monitor. ``on_feature(gearbox, FeatureSample)``: called with every window's features;
+    ``progress(fraction)``: how much of the file has been read, after each block (where known).
     Raises MeasurementError for a file that cannot be read as asked.
     """
     from diagnostics.monitor import ConditionMonitor, MonitorConfig
@@ -287,7 +288,42 @@ def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None, on_f
                     pulse_indices=pulses.tolist()).model_dump_json().encode())
             analyzer.accel(gearbox, accel_chunk.encode(first, rate, first / rate, samples, units))
             analyzer.drain(gearbox)
+            if progress is not None and (done := opened.measurement.progress()) is not None:
+                progress(done)
     return analyzer.finish()
+
+
+class ReadingBar:
+    """A progress bar of the file being read (stderr, only on a terminal): ``update(fraction)``."""
+
+    def __init__(self, path: Path):
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=1000, desc=path.name, file=sys.stderr, disable=not sys.stderr.isatty(),
+                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}", leave=False)
+
+    def update(self, fraction: float) -> None:
+        self._bar.update(round(fraction * 1000) - self._bar.n)
+
+    def around(self, write):
+        """``write`` (a line to stdout) with the bar lifted off the terminal meanwhile."""
+        if self._bar.disable:
+            return write
+
+        def lifted(*args):
+            with self._bar.external_write_mode(file=sys.stdout):
+                write(*args)
+
+        return lifted
+
+    def close(self) -> None:
+        self._bar.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def alarm_line(alarm) -> str:
@@ -534,7 +570,9 @@ def run(args) -> int:
             given = {g: baselines(ch.name) for g, ch in opened.gearboxes.items()}
             configs = {g: monitor_config_for(node, b, opened.sample_rate, f"--baseline {args.baseline}") for g, b in given.items()}
             try:
-                analysis = analyze_file(opened, lambda g: configs[g], lambda g, channel: given[g], on_alarm)
+                with ReadingBar(opened.path) as bar:
+                    analysis = analyze_file(opened, lambda g: configs[g], lambda g, channel: given[g],
+                                            bar.around(on_alarm), progress=bar.update)
             except MeasurementError as exc:
                 out.flush()
                 raise UsageError(str(exc)) from None

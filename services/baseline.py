@@ -48,11 +48,12 @@ class Contribution:
         return float(x.mean()), float(x.std(ddof=1)) if x.size > 1 else math.nan, int(x.size)
 
 
-def learn_pooled(sources, monitor_config, learn: int | None = None):
+def learn_pooled(sources, monitor_config, learn: int | None = None, bar=None):
     """Phase I over several files: ``sources`` are FileSource settings (or opened sources), each
     channel's features of its first ``learn`` windows (None: all) pooled by channel name.
     Returns (baselines by channel, contributions in file order); raises MeasurementError for a
-    file that cannot be read as asked, InsufficientDataError for a pool a baseline cannot come from."""
+    file that cannot be read as asked, InsufficientDataError for a pool a baseline cannot come from.
+    ``bar(path)``: a progress bar for each file (services.analyze.ReadingBar), or None."""
     from diagnostics.baseline import design_baseline
     from diagnostics.monitor import TOOTH_FEATURES, MonitorConfig
     from services.analyze import analyze_file
@@ -71,10 +72,15 @@ def learn_pooled(sources, monitor_config, learn: int | None = None):
             if learn is None or len(features.setdefault(gearbox, [])) < learn:
                 features.setdefault(gearbox, []).append(sample.values)
 
-        analysis = analyze_file(source, collecting, None, on_feature=on_feature)
+        path = Path(source.path if hasattr(source, "path") else source.file)
+        if bar is None:
+            analysis = analyze_file(source, collecting, None, on_feature=on_feature)
+        else:
+            with bar(path) as b:
+                analysis = analyze_file(source, collecting, None, on_feature=on_feature, progress=b.update)
         for gearbox, result in analysis.gearboxes.items():
             rows = features.get(gearbox, [])
-            c = Contribution(Path(source.path if hasattr(source, "path") else source.file), result.channel, gearbox, len(rows),
+            c = Contribution(path, result.channel, gearbox, len(rows),
                              {name: [r[name] for r in rows] for name in monitor_config.feature_names})
             contributions.append(c)
     pools: dict[str, dict[str, list[float]]] = {}
@@ -132,7 +138,7 @@ def configure(parser) -> None:
 
 def run(args) -> int:
     from diagnostics.errors import DiagnosticsError
-    from services.analyze import monitor_config_for, monitor_node, save_baselines
+    from services.analyze import ReadingBar, monitor_config_for, monitor_node, save_baselines
     from services.cli import UsageError
     from services.measurements import MeasurementError
     from services.measurements.source import file_source, open_source
@@ -155,7 +161,7 @@ def run(args) -> int:
                          for o in opened) + "): one baseline is for one geometry")
     config = monitor_config_for(node, None, rates.pop(), "--detector")
     try:
-        baselines, contributions = learn_pooled(opened, config, args.learn)
+        baselines, contributions = learn_pooled(opened, config, args.learn, bar=ReadingBar)
     except MeasurementError as exc:
         raise UsageError(str(exc)) from None
     except (DiagnosticsError, ValueError) as exc:

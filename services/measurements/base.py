@@ -66,6 +66,7 @@ class MeasurementFile:
     length: int | None = None  # samples per channel, where known before reading
 
     format: str = ""
+    _done: int = 0  # samples read so far
 
     # -- channels -------------------------------------------------------------------------------
 
@@ -133,8 +134,9 @@ class MeasurementFile:
         first = 0
         try:
             for data, where in self._read(columns, size):
-                yield from self._checked(data, where, channels, first, edges)
                 first += data.shape[0]
+                self._done = first
+                yield from self._checked(data, where, channels, first - data.shape[0], edges)
         except OSError as exc:  # a file cut short under a memory map or an HDF5 dataset
             raise MeasurementError(self.path, f"unreadable after sample {first} ({exc})") from None
         if first == 0:
@@ -156,6 +158,12 @@ class MeasurementFile:
         """(rows, where) per block: ``rows`` (n, len(columns)) float64 of the file's ``columns``;
         ``where(row)`` names row ``row`` of the block for a message ("line 1203", "sample 5000")."""
         raise NotImplementedError
+
+    def progress(self) -> float | None:
+        """How much of the file the reading has passed, 0 to 1 (None: not known)."""
+        if not self.length:
+            return None
+        return min(self._done / self.length, 1.0)
 
     def close(self) -> None:
         """Release the file (a reader holding a memory map or an open file overrides this)."""

@@ -19,6 +19,7 @@ ends early.
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import io
 import re
@@ -78,21 +79,42 @@ class CsvFile(MeasurementFile):
     time_scale: float = 1.0
     skipped_columns: list[int] = field(default_factory=list)
     _file: io.TextIOBase | None = None
+    _raw: object = None
+    _size: int = 0
 
     @classmethod
     def open(cls, path) -> "CsvFile":
         self = cls(path)
+        self._size = self.path.stat().st_size
         lines = self._head()
         self._sniff(lines)
         return self
 
     def _text(self):
+        """The file as text; ``self._raw`` is the file on disk under it (its position, in bytes of
+        the file as stored, tells how far the reading is)."""
         try:
-            if self.path.name.lower().endswith(".gz"):
-                return gzip.open(self.path, "rt", encoding=self.encoding, errors="strict", newline="")
-            return open(self.path, encoding=self.encoding, newline="")
+            raw = open(self.path, "rb")
         except OSError as exc:
             raise MeasurementError(self.path, f"cannot read: {exc.strerror or exc}") from None
+        self._raw = raw
+        binary = gzip.GzipFile(fileobj=raw, mode="rb") if self.path.name.lower().endswith(".gz") else raw
+        return io.TextIOWrapper(binary, encoding=self.encoding, errors="strict", newline="")
+
+    @contextlib.contextmanager
+    def _opened(self):
+        text = self._text()
+        try:
+            yield text
+        finally:
+            text.close()
+            self._raw.close()  # a GzipFile given a file object leaves it open
+
+    def progress(self) -> float | None:
+        raw, size = self._raw, self._size
+        if raw is None or raw.closed or not size:
+            return None
+        return min(raw.tell() / size, 1.0)
 
     def _head(self) -> list[tuple[int, str]]:
         """The first content lines with their line numbers (from 1). A file that is not UTF-8 is
@@ -105,7 +127,7 @@ class CsvFile(MeasurementFile):
 
     def _first_lines(self) -> list[tuple[int, str]]:
         out = []
-        with self._text() as f:
+        with self._opened() as f:
             try:
                 for number, line in enumerate(f, 1):
                     if _content(line):
@@ -226,7 +248,7 @@ class CsvFile(MeasurementFile):
         number = self.header_lines
         period = None if self.sample_rate is None else 1.0 / self.sample_rate
         last_t = None
-        with self._text() as f:
+        with self._opened() as f:
             self._file = f
             try:
                 for _ in range(self.header_lines):
