@@ -28,6 +28,7 @@ from diagnostics.charts import CusumChart, EwmaChart, ShewhartChart  # noqa: E40
 from diagnostics.features import FEATURES  # noqa: E402
 from diagnostics.indicators import GEAR_INDICATORS, tooth_sector_projection  # noqa: E402
 from diagnostics.monitor import ConditionMonitor, MonitorConfig, tooth_feature_names  # noqa: E402
+from diagnostics.sensor import SensorCheck  # noqa: E402
 from diagnostics.signature import crack_signature_projection  # noqa: E402
 from diagnostics.synchronous import angle_resample, decompose, synchronous_average  # noqa: E402
 from schemas.geometry import PAPER_POINTS_PER_REVOLUTION, PAPER_TEETH, PAPER_WINDOW  # noqa: E402
@@ -178,10 +179,13 @@ def main() -> None:
     assert set(tooth_feature_names("crack_signature", TEETH)) <= set(full_baseline.features)
     std_config = MonitorConfig(features=["std"])
     std_baseline = Baseline(features={"std": full_baseline["std"]})
+    unchecked = MonitorConfig(features=["std"], sensor=SensorCheck(enabled=False))
 
     pairs = [
         ("std feature", _std_feature(n), "np.std(ddof=1)", _std_numpy(n)),
         ("monitor: std + 3 charts", _monitor(std_config, std_baseline), "std + 3 charts by hand", _charts_direct(n)),
+        ("monitor: std + 3 charts", _monitor(std_config, std_baseline), "the same, no sensor checks",
+         _monitor(unchecked, std_baseline)),
         ("full indicator set", _indicators(n), "rfft of the window", _fft_only(n)),
         (
             f"monitor: {len(names)} features x 3 charts",

@@ -33,7 +33,8 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-NODE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9.-]{0,62}$")
+# Matched whole (fullmatch): re's "$" would let a name with a trailing newline through.
+NODE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9.-]{0,62}")
 
 
 def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
@@ -129,13 +130,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.days < 1:
         parser.error(f"--days must be at least 1, got {args.days}")
     for name in args.names:
-        if not NODE_NAME.match(name) or name == "ca":
+        if not NODE_NAME.fullmatch(name) or name == "ca":
             parser.error(f"node name {name!r} must be letters, digits, '.' or '-' (and not 'ca')")
     also: dict[str, tuple[str, ...]] = {}
     for item in args.also:
         node, _, hosts = item.partition("=")
         names = tuple(h for h in hosts.split(",") if h)
-        if node not in args.names or not names or not all(NODE_NAME.match(h) or ":" in h for h in names):
+        if node not in args.names or not names or not all(NODE_NAME.fullmatch(h) or ":" in h for h in names):
             parser.error(f"--also {item!r}: expected NODE=HOST[,HOST...] with NODE one of the names given")
         also[node] = also.get(node, ()) + names
     try:

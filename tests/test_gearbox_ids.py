@@ -141,3 +141,17 @@ def test_a_newline_in_a_key_is_refused_and_counted_by_every_live_node_and_offlin
     assert viewed.returncode == 0 and "Traceback" not in viewed.stderr, viewed.stderr
     print(f"{sent} messages on bad keys: monitor, recorder and viewer alive, g1 monitored "
           f"({statuses[-1].counters['windows']} windows); analyze: {analyzed.stdout.splitlines()[-1]}")
+
+
+def test_a_certificate_name_with_a_trailing_newline_is_refused(tmp_path):
+    """The same trap in deploy/make_certs.py: a node name is matched whole."""
+    import subprocess
+    import sys
+
+    from test_reliability_harness import ROOT
+
+    for name in ["router\n", "monitor\r"]:
+        result = subprocess.run([sys.executable, str(ROOT / "deploy" / "make_certs.py"), str(tmp_path / "certs"), name],
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and "node name" in result.stderr, result.stderr
+    assert not (tmp_path / "certs").exists()
