@@ -23,8 +23,8 @@ The three checks, on the samples ``x`` of one window (n samples, steps ``d = dif
   mechanical response lasts several samples; an electrical glitch lasts one.
 
 The checks are exact comparisons and order statistics on the window alone: no baseline is needed,
-so they also guard phase I. Cost on a 2 800-sample window: one diff, one partial sort, a few
-counts (tens of microseconds).
+so they also guard phase I. Cost on a 2 800-sample window: a comparison of neighbours, the extremes,
+and the median and its deviation on a tenth of the samples (docs/benchmarks.md, features).
 
 >>> import numpy as np
 >>> check = SensorCheck()
@@ -55,39 +55,45 @@ class SensorCheck(BaseModel):
     spike_factor: float = Field(100.0, gt=1.0, description="A sample this many robust standard deviations from the median is a spike.")
 
 
+# The median and the median absolute deviation are taken on every k-th sample, k such that about
+# this many remain: the robust scale of 280 samples is within a few % of that of 2 800, at a tenth
+# of the cost, and the full deviations are only looked at when the window's extremes go past it.
+_SCALE_SAMPLES = 256
+
+
 def sensor_faults(x: np.ndarray, check: SensorCheck) -> tuple[str, ...]:
     """The sensor faults of one window's samples ``x`` (float64, finite), as short reasons; () when
     the window looks like a working sensor."""
     n = len(x)
     if not check.enabled or n < 2:
         return ()
-    steps = np.abs(np.diff(x))
-    stuck = steps == 0.0
-    zero = int(np.count_nonzero(stuck))
+    same = x[1:] == x[:-1]  # the zero steps
+    zero = int(np.count_nonzero(same))
     top, bottom = float(x.max()), float(x.min())
-    at_rail = {} if top == bottom else {v: int(np.count_nonzero(stuck & (x[1:] == v))) for v in (top, bottom)}
+    at_rail = {}
+    if zero >= check.clip_min_steps and top != bottom:
+        at_rail = {v: int(np.count_nonzero(same & (x[1:] == v))) for v in (top, bottom)}
     # Stuck on one value, unless the zero steps are those of a signal cut at its rails.
     if zero >= check.flat_fraction * (n - 1) and sum(at_rail.values()) < zero / 2:
-        values = x[1:][stuck]
-        return (f"flat line at {float(np.median(values)):.6g} ({zero} of {n - 1} steps zero)",)
+        return (f"flat line at {float(np.median(x[1:][same])):.6g} ({zero} of {n - 1} steps zero)",)
     faults = []
     clipped = [f"{count} zero steps at {value:.6g}" for value, count in at_rail.items() if count >= check.clip_min_steps]
     if clipped:
         faults.append(f"clipping: {', '.join(clipped)}")
-    k = n // 2
-    median = float(np.partition(x, k)[k])
-    deviation = np.abs(x - median)
-    scale = 1.4826 * float(np.partition(deviation, k)[k])
-    if scale > 0.0:
-        limit = check.spike_factor * scale
+    sample = x[:: max(1, n // _SCALE_SAMPLES)]
+    k = len(sample) // 2
+    median = float(np.partition(sample, k)[k])
+    scale = 1.4826 * float(np.partition(np.abs(sample - median), k)[k])
+    limit = check.spike_factor * scale
+    if scale > 0.0 and (top - median > limit or median - bottom > limit):
+        deviation = np.abs(x - median)
         far = np.flatnonzero(deviation > limit)
-        if far.size:
-            # A sample at the window's edge has one neighbour in it.
-            before = np.where(far > 0, deviation[np.maximum(far - 1, 0)], 0.0)
-            after = np.where(far < n - 1, deviation[np.minimum(far + 1, n - 1)], 0.0)
-            alone = (before < 0.1 * deviation[far]) & (after < 0.1 * deviation[far])
-            spikes = int(np.count_nonzero(alone))
-            if spikes:
-                faults.append(f"spikes: {spikes} single samples over {check.spike_factor:g} robust standard "
-                              f"deviations ({scale:.3g}) from the median {median:.6g}")
+        # A sample at the window's edge has one neighbour in it.
+        before = np.where(far > 0, deviation[np.maximum(far - 1, 0)], 0.0)
+        after = np.where(far < n - 1, deviation[np.minimum(far + 1, n - 1)], 0.0)
+        alone = (before < 0.1 * deviation[far]) & (after < 0.1 * deviation[far])
+        spikes = int(np.count_nonzero(alone))
+        if spikes:
+            faults.append(f"spikes: {spikes} single samples over {check.spike_factor:g} robust standard "
+                          f"deviations ({scale:.3g}) from the median {median:.6g}")
     return tuple(faults)

@@ -227,7 +227,8 @@ def test_thousands_of_new_gearbox_ids_are_capped_counted_and_evicted_and_leave_n
         assert wait_for(lambda: g.counter("gearboxes_refused") + g.counter("gearboxes_evicted") == junk, 30), \
             {k: v for k, v in g.status().counters.items() if "gearbox" in k}
         rss_after = rss_mb(first.pid)
-        assert g.counter("gearboxes_refused") >= junk - 2 * cap
+        refused, evicted = g.counter("gearboxes_refused"), g.counter("gearboxes_evicted")
+        assert refused >= junk - 2 * cap
         assert not any("stale" in f for s in g.statuses for f in s.faults)
         g.good(5)
         assert wait_for(lambda: g.status().last_index == g.next - 1, 30)
@@ -247,8 +248,7 @@ def test_thousands_of_new_gearbox_ids_are_capped_counted_and_evicted_and_leave_n
     refusing = [line for line in first.stderr().splitlines() if "refusing" in line]
     assert 1 <= len(refusing) <= 3, refusing  # said once in 10 s, not per message
     assert "Traceback" not in first.stderr() + second.stderr()
-    print(f"{junk} junk ids at max-gearboxes {cap}: {g.counter('gearboxes_refused')} refused, "
-          f"{junk - g.counter('gearboxes_refused')} evicted once idle; good stream caught up {lag:.1f} s after the "
+    print(f"{junk} junk ids at max-gearboxes {cap}: {refused} refused, {evicted} evicted once idle; good stream caught up {lag:.1f} s after the "
           f"flood began, never stale; RSS {rss_before:.0f} -> {rss_after:.0f} MB; restart up in {restart_s:.1f} s "
           f"with {len(files)} files")
 
