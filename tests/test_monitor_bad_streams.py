@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import zenoh
 
 from schemas import accel_chunk, keys
@@ -209,9 +210,12 @@ def test_a_jump_of_the_sample_index_resynchronises_with_the_same_baseline_across
           f"missed_samples {g.counter('missed_samples')}")
 
 
-def test_thousands_of_new_gearbox_ids_are_capped_counted_and_evicted_and_leave_no_state(tmp_path):
-    cap, junk = 50, 3000
-    with charting(tmp_path, "--max-gearboxes", str(cap), "--evict-after", "2") as (port, session, g, first):
+@pytest.mark.parametrize(("cap", "evict_after"), [(50, 2.0), pytest.param(256, 60.0, marks=pytest.mark.slow)],
+                         ids=["small cap", "defaults"])
+def test_thousands_of_new_gearbox_ids_are_capped_counted_and_evicted_and_leave_no_state(tmp_path, cap, evict_after):
+    junk = 3000
+    flags = ["--max-gearboxes", str(cap), "--evict-after", str(evict_after)]
+    with charting(tmp_path, *flags) as (port, session, g, first):
         rss_before = rss_mb(first.pid)
         chunk = accel_chunk.encode(0, FS, 0.0, np.zeros(CHUNK, "<f4") + 0.01)
         started = time.monotonic()
@@ -223,13 +227,14 @@ def test_thousands_of_new_gearbox_ids_are_capped_counted_and_evicted_and_leave_n
         last = g.next - 1
         assert wait_for(lambda: g.status().last_index == last, 30), g.status()
         lag = time.monotonic() - started
+        assert not any("stale" in f for s in g.statuses for f in s.faults)  # it never lagged so far behind
         # Every junk id was either refused at once or made a stream that is dropped once idle.
-        assert wait_for(lambda: g.counter("gearboxes_refused") + g.counter("gearboxes_evicted") == junk, 30), \
+        assert wait_for(lambda: g.counter("gearboxes_refused") + g.counter("gearboxes_evicted") == junk,
+                        evict_after + 30), \
             {k: v for k, v in g.status().counters.items() if "gearbox" in k}
         rss_after = rss_mb(first.pid)
         refused, evicted = g.counter("gearboxes_refused"), g.counter("gearboxes_evicted")
         assert refused >= junk - 2 * cap
-        assert not any("stale" in f for s in g.statuses for f in s.faults)
         g.good(5)
         assert wait_for(lambda: g.status().last_index == g.next - 1, 30)
         before = {str(r.ok.key_expr) for r in session.liveliness().get("gearmon/node/monitor/*", timeout=1.0) if r.ok}
@@ -238,7 +243,7 @@ def test_thousands_of_new_gearbox_ids_are_capped_counted_and_evicted_and_leave_n
         assert files == ["g1.baseline.json", "g1.state.json"], files[:10]
         # A restart reads one gearbox and picks up the good stream again.
         t0 = time.monotonic()
-        second = start_monitor(port, tmp_path, "--max-gearboxes", str(cap), name="monitor-2")
+        second = start_monitor(port, tmp_path, *flags, name="monitor-2")
         monitor_up(session, second, before)
         restart_s = time.monotonic() - t0
         charted = len(g.charts)
