@@ -20,7 +20,11 @@ once a full window of good data has passed. No rejected sample reaches a chart. 
 seen, or restored from --state-dir at start, that sends no accel for --stale-after wall seconds
 (a dead sensor) gets the sensor fault "stale", published at once and cleared the same way when its
 data resumes; a simulator that publishes its "stopped" status ended its stream on purpose and is
-not reported.
+not reported. A window that is a flat line, clipped or spiky (diagnostics.sensor) is a sensor fault
+too and is never charted. A jump of the sample index too large for a gap is a new stream, taken with
+the same baseline and charts. At most --max-gearboxes gearboxes are watched (idle ones make room);
+keys with an invalid gearbox id and refused gearboxes are counted in every status. A state dir that
+cannot be written is reported in every status (node_faults) and the node goes on monitoring.
 """
 
 from __future__ import annotations
