@@ -359,6 +359,7 @@ def add_log_level_argument(parser: argparse.ArgumentParser) -> None:
 SECTIONS: dict[str, tuple[str, str]] = {
     "router": ("services.config", "RouterConfig"),
     "sim": ("services.config", "SimConfig"),
+    "ingest": ("services.config", "IngestConfig"),
     "monitor": ("services.config", "MonitorNodeConfig"),
     "alarms": ("services.config", "AlarmsConfig"),
     "up": ("services.config", "UpConfig"),

@@ -38,7 +38,7 @@ from services.session import add_session_arguments, node_id, open_session, stop_
 def configure(parser) -> None:
     from services.measurements.source import add_file_arguments
 
-    add_file_arguments(parser)
+    add_file_arguments(parser, optional=True)
     parser.add_argument("--gearbox", default=None, metavar="ID",
                         help="gearbox id (default: the file's stem); <ID>.<channel> for each of several channels")
     parser.add_argument("--speed", default=None, metavar="{1,N,max}",
@@ -109,6 +109,8 @@ def main(config: IngestConfig, stop: threading.Event | None = None) -> int:
 def run(args) -> int:
     from services.cli import UsageError
 
+    if args.file is None and not args.config:
+        raise UsageError("FILE is required (or a --config file that names one)")
     config = load(IngestConfig, args, "ingest")
     try:
         return main(config, stop_event_on_signals())

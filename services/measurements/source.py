@@ -26,10 +26,12 @@ SAMPLE_RATE_HELP = ("samples per second; required where the file does not carry 
                     ".npy), checked against the file's own rate where it does")
 
 
-def add_file_arguments(parser: argparse.ArgumentParser, several: bool = False, sample_rate: bool = True) -> None:
+def add_file_arguments(parser: argparse.ArgumentParser, several: bool = False, sample_rate: bool = True,
+                       optional: bool = False) -> None:
     """The reading options; ``several``: FILE may be given more than once; ``sample_rate``: add
-    --sample-rate (a command with the geometry flags has it there)."""
-    parser.add_argument("file", type=Path, nargs="+" if several else None, metavar="FILE",
+    --sample-rate (a command with the geometry flags has it there); ``optional``: FILE may come
+    from the --config file instead."""
+    parser.add_argument("file", type=Path, nargs="+" if several else "?" if optional else None, metavar="FILE",
                         help="a measurement file: .csv .csv.gz .txt .tsv .wav .npy .npz .mat .mcap")
     if sample_rate:
         parser.add_argument("--sample-rate", type=float, default=None, metavar="HZ", help=SAMPLE_RATE_HELP)
