@@ -172,6 +172,10 @@ NODE_COUNTERS = {
     "tach": "monitor: tach messages accepted",
     "silences": "monitor: silences of a source that said it stopped",
     "errors": "monitor: errors while handling a message",
+    "derived_revolutions": "monitor, derived tach: revolutions found in the signal (the tach pulses derived)",
+    "derived_locks": "monitor, derived tach: times the mesh harmonic was found and followed",
+    "derived_lost_locks": "monitor, derived tach: times it was lost (the synchronous features pause)",
+    "derived_failed_searches": "monitor, derived tach: searches (8 revolutions each) that found no harmonic",
 }
 
 

@@ -473,9 +473,19 @@ class GearboxStream:
         return NodeStatus(
             gearbox=self.gearbox, node=self.node, role="monitor", state=self.monitor.phase,
             sensor_fault=self.sensor_fault, faults=list(self.faults),
-            counters={**self.counters, **(node_counters or {})}, node_faults=list(node_faults or ()),
+            counters={**self.counters, **self._derived_tach_counters(), **(node_counters or {})},
+            node_faults=list(node_faults or ()),
             last_index=None if self._next is None else self._next - 1, wall_time_s=time.time(),
         )
+
+    def _derived_tach_counters(self) -> dict[str, int]:
+        """The derived tach's counters, when the revolutions come from the signal."""
+        tracker = self.monitor.tracker
+        if tracker is None:
+            return {}
+        c = tracker.counters
+        return {"derived_revolutions": c["pulses"], "derived_locks": c["locks"], "derived_lost_locks": c["losses"],
+                "derived_failed_searches": c["failed_searches"]}
 
     def state(self) -> MonitorState:
         baseline = self.monitor.baseline

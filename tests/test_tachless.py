@@ -314,3 +314,51 @@ def test_monitor_and_analyze_take_the_tach_flags(command):
     assert config.tachless_tracker().harmonics == [3]
     with pytest.raises(SystemExit):
         parser.parse_args(["--tach", "sometimes"])
+
+
+def test_the_monitor_node_derives_the_tach_of_a_stream_without_one(tmp_path):
+    """Real Zenoh sessions on loopback: a stream with no tach messages gets its revolutions from the
+    signal; its features carry FM4 and its status the derived tach's counters."""
+    import time
+
+    import zenoh
+
+    from gearmodel.gearbox import Gearbox
+    from gearmodel.parameters import GearParameters
+    from schemas import accel_chunk, keys
+    from services.config import MonitorNodeConfig
+    from services.monitor import MonitorNode
+    from services.session import open_session, zenoh_config
+    from services.up import free_port
+
+    x = Gearbox(GearParameters(), noise_var=0.001, seed=3).generate(int(3 * FS)).signal.astype(np.float32)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with open_session(zenoh_config(mode="router", listen=[endpoint])), \
+            open_session(zenoh_config(connect=[endpoint])) as session, \
+            open_session(zenoh_config(connect=[endpoint])) as observer:
+        config = MonitorNodeConfig(connect=[endpoint], learn=5, state_dir=tmp_path / "state", features=["std", "fm4"])
+        node = MonitorNode(config, session, "monitor-test")
+        features = observer.declare_subscriber(keys.feature("gb1"), zenoh.handlers.FifoChannel(1024))
+        node.stream("gb1")
+        publisher = node.publisher(keys.feature("gb1"))
+        deadline = time.monotonic() + 30
+        while not publisher.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.01)
+        node.take([(keys.accel("gb1"), accel_chunk.encode(i, FS, i / FS, x[i : i + 308]))
+                   for i in range(0, x.size, 308)], time.monotonic())
+        node.send()
+        stream = node.streams["gb1"]
+        expected = stream.counters["windows"]
+        got, deadline = [], time.monotonic() + 30
+        while len(got) < expected and time.monotonic() < deadline:
+            sample = features.try_recv()
+            if sample is None:
+                time.sleep(0.005)
+            else:
+                got.append(json.loads(sample.payload.to_bytes()))
+    assert stream.monitor.tach_source == "derived" and expected >= 25
+    fm4 = [f["values"]["fm4"] for f in got if f["window_start_s"] > 0.7]
+    assert len(got) == expected and fm4 and all(v is not None for v in fm4)
+    counters = stream.status().counters
+    assert counters["derived_locks"] == 1 and counters["derived_lost_locks"] == 0
+    assert counters["derived_revolutions"] >= 3 * 22 - 10  # all but the search's and the latency's
