@@ -330,6 +330,7 @@ def test_the_monitor_node_derives_the_tach_of_a_stream_without_one(tmp_path):
     from services.monitor import MonitorNode
     from services.session import open_session, zenoh_config
     from services.up import free_port
+    from tests.test_monitor_node import wait_for
 
     x = Gearbox(GearParameters(), noise_var=0.001, seed=3).generate(int(3 * FS)).signal.astype(np.float32)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -349,13 +350,7 @@ def test_the_monitor_node_derives_the_tach_of_a_stream_without_one(tmp_path):
         node.send()
         stream = node.streams["gb1"]
         expected = stream.counters["windows"]
-        got, deadline = [], time.monotonic() + 30
-        while len(got) < expected and time.monotonic() < deadline:
-            sample = features.try_recv()
-            if sample is None:
-                time.sleep(0.005)
-            else:
-                got.append(json.loads(sample.payload.to_bytes()))
+        got = wait_for(features, expected, timeout=30.0)
     assert stream.monitor.tach_source == "derived" and expected >= 25
     fm4 = [f["values"]["fm4"] for f in got if f["window_start_s"] > 0.7]
     assert len(got) == expected and fm4 and all(v is not None for v in fm4)
