@@ -1,6 +1,6 @@
 """Write the JSON Schema of every message to schemas/json/<name>.schema.json.
 
-    python -m schemas.generate          # rewrite the files
+    python -m schemas.generate          # rewrite the files (and docs/formats.md, the reference)
     python -m schemas.generate --check  # exit 1 if a checked-in file drifted from the models
 """
 
@@ -16,6 +16,8 @@ from schemas.accel_chunk import HEADER_DTYPE
 from schemas.messages import MESSAGES
 
 JSON_DIR = Path(__file__).with_name("json")
+# The generated reference of every format (in a source tree; an installed package has no docs/).
+REFERENCE = Path(__file__).resolve().parents[1] / "docs" / "formats.md"
 DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
 # Where each message travels; recorded in the schema so a reader needs nothing else.
@@ -120,9 +122,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     drift = []
     JSON_DIR.mkdir(exist_ok=True)
-    for name, schema in schemas().items():
-        path = JSON_DIR / f"{name}.schema.json"
-        text = render(schema)
+    generated = schemas()
+    outputs = [(JSON_DIR / f"{name}.schema.json", render(schema)) for name, schema in generated.items()]
+    if REFERENCE.parent.is_dir():
+        from schemas.reference import render_reference
+
+        outputs.append((REFERENCE, render_reference(generated)))
+    for path, text in outputs:
         if args.check:
             if not path.exists() or path.read_text() != text:
                 drift.append(path.name)

@@ -26,6 +26,19 @@ def test_checked_in_json_schema_matches_models():
     assert set(REQUIRED_FILES) <= set(schemas())
 
 
+def test_the_generated_reference_is_current_and_covers_every_format():
+    from schemas.generate import REFERENCE
+    from schemas.reference import render_reference
+
+    text = REFERENCE.read_text()
+    assert text == render_reference(schemas()), "docs/formats.md drifted: run python -m schemas.generate"
+    for key in (keys.accel("<gearbox>"), keys.chart("<gearbox>", "<chart>"), keys.state("<gearbox>"), keys.source("<gearbox>")):
+        assert f"`{key}`" in text
+    for name in schemas():
+        assert f"### {name}\n" in text
+    assert "repeated float samples = 6;" in text and "| 48 | `<f4` × n_samples | samples |" in text
+
+
 def test_every_schema_is_valid_and_requires_schema_version():
     for name in REQUIRED_FILES:
         schema = json.loads((JSON_DIR / f"{name}.schema.json").read_text())
