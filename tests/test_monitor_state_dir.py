@@ -31,7 +31,7 @@ def one_line(result: subprocess.CompletedProcess, *words: str) -> str:
     assert result.returncode == 2, (result.returncode, result.stderr)
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
-    assert lines[0].startswith("gearmon monitor: error: "), lines[0]
+    assert "gearmon monitor: error: " in lines[0], lines[0]  # after a time stamp, where the log has one
     for word in words:
         assert word in lines[0], (word, lines[0])
     return lines[0]
