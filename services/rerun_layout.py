@@ -18,6 +18,7 @@ Entity tree (one subtree per gearbox, ``<g>`` escaped as one entity-path part)::
     /gearbox/<g>/baseline                       the baseline the limits come from (text)
     /gearbox/<g>/status                         node status lines (text log)
     /view/dropped/<lane>                        messages the viewer dropped for itself, cumulative
+    /fleet/overview                             every gearbox's state, worst first (text, the first tab)
 
 Timelines: ``sensor_time`` (duration, seconds from the stream start) on everything measured, and
 ``window`` (sequence) on features and chart points.
@@ -122,6 +123,8 @@ class GearboxPaths:
 
 CHART_LINES = ("statistic", "cl", "ucl", "lcl", "out_of_control")
 VIEW_DROPPED = "/view/dropped"
+FLEET_OVERVIEW = "/fleet/overview"
+FLEET_TAB = "fleet"
 
 
 def dropped_path(lane: str) -> str:
@@ -226,10 +229,12 @@ def _reduce(data: np.ndarray, offsets: np.ndarray, start: int) -> Envelope:
     return Envelope(offsets.astype(np.int64) + start, low, high)
 
 
-def blueprint(layout: dict[str, list[str]], *, trace_seconds: float = 1.0):
-    """The blueprint for the gearboxes seen so far: ``layout`` maps gearbox id -> chart names.
+def blueprint(layout: dict[str, list[str]], *, trace_seconds: float = 1.0, orders: frozenset[str] = frozenset()):
+    """The blueprint for the gearboxes seen so far: ``layout`` maps gearbox id -> chart names;
+    ``orders``: the gearboxes whose spectrum is in orders of the shaft speed (they have a tach).
 
-    One tab per gearbox. Left, stacked on the shared ``sensor_time`` axis: the raw trace's envelope
+    The first tab is the fleet: every gearbox's state, worst first (/fleet/overview), the one a
+    person reads first; then one tab per gearbox, named by its id. Left, stacked on the shared ``sensor_time`` axis: the raw trace's envelope
     (the last ``trace_seconds``), the feature, then one view per control chart (statistic, CL,
     UCL/LCL, out-of-control points), all from the start of the stream up to the time cursor so the
     change at a crack's onset stays in sight. Right: the latest spectrum with harmonics and
@@ -271,7 +276,10 @@ def blueprint(layout: dict[str, list[str]], *, trace_seconds: float = 1.0):
         )
         right = rrb.Vertical(
             rrb.BarChartView(
-                origin=p.spectrum, name=f"{gearbox} · latest spectrum: mesh harmonics (yellow), sidebands (orange)",
+                origin=p.spectrum,
+                name=f"{gearbox} · latest spectrum, x: "
+                + ("order of the shaft speed (tach)" if gearbox in orders else "frequency, Hz")
+                + " · mesh harmonics (yellow), sidebands (orange)",
                 plot_legend=no_legend,
             ),
             rrb.TextLogView(origin=p.alarms, name=f"{gearbox} · alarms", columns=_log_columns()),
@@ -292,10 +300,9 @@ def blueprint(layout: dict[str, list[str]], *, trace_seconds: float = 1.0):
         tabs.append(rrb.Horizontal(left, right, column_shares=[3, 2], name=gearbox))
     if not tabs:
         root = rrb.Vertical(rrb.TimeSeriesView(origin=VIEW_DROPPED, name="viewer drops (cumulative)"))
-    elif len(tabs) == 1:
-        root = tabs[0]
     else:
-        root = rrb.Tabs(*tabs)
+        fleet = rrb.TextDocumentView(origin=FLEET_OVERVIEW, name=f"{FLEET_TAB}: every gearbox, worst first")
+        root = rrb.Tabs(fleet, *tabs, active_tab=0)
     return rrb.Blueprint(
         root,
         rrb.BlueprintPanel(state="collapsed"),

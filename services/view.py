@@ -57,6 +57,7 @@ from services.rerun_layout import (
     COLOR_TRACE,
     SENSOR_TIME,
     WINDOW,
+    FLEET_OVERVIEW,
     EnvelopeDecimator,
     GearboxPaths,
     blueprint,
@@ -220,6 +221,7 @@ class _Gearbox:
     status_seen: dict[str, tuple] = field(default_factory=dict)
     phase: str | None = None  # 'learning' or 'monitoring', from the features
     alarms: dict[str, Alarm | None] = field(default_factory=dict)  # chart -> its last transition
+    faults: dict[str, list[str]] = field(default_factory=dict)  # node -> its sensor faults, while it reports any
 
 
 class RerunView:
@@ -239,7 +241,7 @@ class RerunView:
         self.last_rejection: dict[str, str] = {}  # topic -> why its last payload was rejected
         self.logged: dict[str, int] = {}
         self._gearboxes: dict[str, _Gearbox] = {}
-        self._layout_sent: dict[str, list[str]] | None = None
+        self._layout_sent: tuple[dict[str, list[str]], frozenset[str]] | None = None
         self._latest_t = 0.0
 
     # ----------------------------------------------------------------- dispatch
@@ -285,11 +287,14 @@ class RerunView:
 
     def _send_layout(self) -> None:
         layout = self.layout()
-        if layout != self._layout_sent:
+        orders = frozenset(name for name, g in self._gearboxes.items() if g.shaft_hz is not None)
+        if (layout, orders) != self._layout_sent:
             self.recording.send_blueprint(
-                blueprint(layout, trace_seconds=self.config.trace_seconds), make_active=True, make_default=True
+                blueprint(layout, trace_seconds=self.config.trace_seconds, orders=orders),
+                make_active=True, make_default=True,
             )
-            self._layout_sent = layout
+            self._layout_sent = (layout, orders)
+            self._log_fleet()
 
     def _log_styles(self, g: _Gearbox) -> None:
         p, rec = g.paths, self.recording
@@ -371,6 +376,8 @@ class RerunView:
         rec = self.recording
         self._at(t)
         widths = np.full(freqs.size, spec.resolution_hz, dtype=np.float32)  # bars touch: one per bin
+        if g.shaft_hz is not None:  # a tach: orders of the measured shaft speed (the view's x axis says so)
+            freqs, widths = freqs / g.shaft_hz, (widths / g.shaft_hz).astype(np.float32)
         rec.log(g.paths.spectrum_magnitude, rr.BarChart(amp, abscissa=freqs, widths=widths, color=COLOR_SPECTRUM))
         rec.log(g.paths.spectrum_harmonics, rr.BarChart(harmonics, abscissa=freqs, widths=widths, color=COLOR_HARMONIC))
         rec.log(g.paths.spectrum_sidebands, rr.BarChart(sidebands, abscissa=freqs, widths=widths, color=COLOR_SIDEBAND))
@@ -384,7 +391,10 @@ class RerunView:
         if len(pulses) >= 2:
             period = float(np.median(np.diff(pulses)))
             if period > 0:
+                first = g.shaft_hz is None
                 g.shaft_hz = msg.sample_rate / period
+                if first:  # its spectrum is in orders from now on
+                    self._send_layout()
         if msg.pulse_indices:
             g.last_pulse = msg.pulse_indices[-1]
 
@@ -436,6 +446,13 @@ class RerunView:
         """The gearbox's condition at the current time: on each change, so scrubbing back shows it."""
         self.recording.log(g.paths.condition, rr.TextDocument(condition_markdown(g.paths.gearbox, g.phase, g.alarms),
                                                               media_type="text/markdown"))
+        self._log_fleet()
+
+    def _log_fleet(self) -> None:
+        """The fleet overview, at the current time, whenever a gearbox's state changes."""
+        rows = [(name, g.phase, g.alarms, [f for faults in g.faults.values() for f in faults])
+                for name, g in self._gearboxes.items()]
+        self.recording.log(FLEET_OVERVIEW, rr.TextDocument(fleet_markdown(rows), media_type="text/markdown"))
 
     def _on_status(self, g: _Gearbox, payload: bytes) -> None:
         msg = NodeStatus.model_validate_json(payload)
@@ -447,6 +464,13 @@ class RerunView:
             return
         g.status_seen[msg.node] = summary
         self._at(g.last_t)
+        had_fault = bool(g.faults)
+        if msg.sensor_fault:
+            g.faults[msg.node] = list(msg.faults) or ["sensor fault"]
+        else:
+            g.faults.pop(msg.node, None)
+        if bool(g.faults) != had_fault or msg.sensor_fault:
+            self._log_fleet()
         text = f"{msg.node} ({msg.role}): {msg.state}"
         if msg.sensor_fault:
             text += " · SENSOR FAULT: " + "; ".join(msg.faults)
@@ -562,6 +586,40 @@ def condition_markdown(gearbox: str, phase: str | None, alarms: dict[str, Alarm 
             else:
                 state = f"ALARM, {a.direction} {'UCL' if a.direction == 'above' else 'LCL'}" if a.transition == "raised" else "in control (cleared)"
                 lines.append(f"| {chart} | {state} | window {a.window_index} ({a.window_end_s:.2f} s) |")
+    return "\n".join(lines) + "\n"
+
+
+def _gearbox_state(phase: str | None, alarms: dict[str, Alarm | None], faults: list[str]) -> tuple[int, float, str]:
+    """(rank, since, text) of one gearbox for the fleet overview; rank 0 is the worst."""
+    raised = sorted((a for a in alarms.values() if a is not None and a.transition == "raised"),
+                    key=lambda a: a.window_end_s)
+    if raised:
+        charts = ", ".join(f"{a.chart} ({a.feature} {a.direction})" for a in raised)
+        first = raised[0]
+        return 0, first.window_end_s, f"**ALARM** {charts} since {first.window_end_s:.2f} s (window {first.window_index})"
+    if faults:
+        return 1, 0.0, "**SENSOR FAULT** " + "; ".join(dict.fromkeys(faults))
+    if phase == "monitoring":
+        return 4, 0.0, "in control"
+    if phase == "learning":
+        return 3, 0.0, "learning the baseline (phase I)"
+    return 2, 0.0, "waiting for data"
+
+
+def fleet_markdown(rows: list[tuple[str, str | None, dict[str, Alarm | None], list[str]]]) -> str:
+    """Every gearbox's state in one table, worst first: alarms (the oldest first), sensor faults,
+    no data yet, learning, in control; each row names the tab with the gearbox's own view.
+    ``rows``: (gearbox, phase, chart -> last alarm transition, sensor faults)."""
+    states = sorted(((*_gearbox_state(phase, alarms, faults), gearbox) for gearbox, phase, alarms, faults in rows),
+                    key=lambda r: (r[0], r[1], r[3]))
+    counts: dict[str, int] = {}
+    for rank, _, _, _ in states:
+        label = ("alarm", "sensor fault", "waiting", "learning", "in control")[rank]
+        counts[label] = counts.get(label, 0) + 1
+    summary = ", ".join(f"{n} {label}" for label, n in counts.items()) or "no gearbox yet"
+    lines = [f"### Fleet: {len(states)} gearbox{'es' if len(states) != 1 else ''} ({summary})", "",
+             "| gearbox | state | its view |", "| --- | --- | --- |"]
+    lines += [f"| {gearbox} | {text} | tab `{gearbox}` |" for _, _, text, gearbox in states]
     return "\n".join(lines) + "\n"
 
 

@@ -209,7 +209,7 @@ def test_rrd_holds_one_subtree_per_gearbox_with_the_layout_entities(synthetic_rr
     } | {p.chart_line(c, line) for c in ("ewma", "cusum") for line in ("statistic", "cl", "ucl")}
     assert expected <= set(rows)
     assert p.chart_line("ewma", "lcl") in rows and _values(rows.get(p.chart_line("cusum", "lcl"), [])) == []
-    assert all(e.startswith(("/gearbox/gb1/", "/view/", "/__properties")) for e in rows)
+    assert all(e.startswith(("/gearbox/gb1/", "/view/", "/fleet/", "/__properties")) for e in rows)
 
 
 def test_rrd_envelope_keeps_the_range_of_the_raw_trace(synthetic_rrd):
@@ -248,12 +248,14 @@ def test_rrd_spectrum_marks_the_lines_diagnostics_found(synthetic_rrd):
     _, rows, x, *_ = synthetic_rrd
     p = GearboxPaths("gb1")
     last = rows[p.spectrum_harmonics][-1]
-    freqs, harm = last["BarChart:abscissa"], last["BarChart:values"]
+    # The run has a tach (22 Hz): the x axis is in orders of the shaft speed, the mesh at order 14.
+    orders, harm = last["BarChart:abscissa"], last["BarChart:values"]
+    freqs = orders * 22.0
     side = rows[p.spectrum_sidebands][-1]["BarChart:values"]
-    assert freqs[-1] <= 4.5 * 308 + 1e-9
-    marked = set(freqs[harm > 0].round(6))
-    assert marked == {308.0, 616.0, 924.0, 1232.0}
-    # The 946 Hz sideband (3 f_m + f) carries its amplitude: 0.05 on a bin, Hann-scaled.
+    assert orders[-1] <= 4.5 * 14 + 1e-9
+    marked = set(orders[harm > 0].round(6))
+    assert marked == {14.0, 28.0, 42.0, 56.0}
+    # The 946 Hz sideband (3 f_m + f, order 43) carries its amplitude: 0.05 on a bin, Hann-scaled.
     k946 = int(np.argmin(np.abs(freqs - 946.0)))
     assert side[k946] == pytest.approx(0.05, rel=1e-6)
     k924 = int(np.argmin(np.abs(freqs - 924.0)))
@@ -475,3 +477,39 @@ def test_status_lines_only_on_change_and_never_the_views_own(tmp_path):
         ("INFO", "monitor-a (monitor): monitoring"),
         ("WARN", "monitor-a (monitor): monitoring · SENSOR FAULT: gap of 308 samples"),
     ]
+
+
+def test_fleet_overview_is_worst_first_and_names_each_gearbox_s_tab():
+    from services.view import fleet_markdown
+
+    raised = Alarm(gearbox="gb1", chart="ewma", feature="std", window_index=12, window_start_s=_window_times(12)[0],
+                   window_end_s=_window_times(12)[1], statistic=0.084, cl=0.078, ucl=0.0811, lcl=0.075,
+                   direction="above", transition="raised", severity="alarm")
+    later = raised.model_copy(update={"gearbox": "gb-late", "window_index": 20, "window_end_s": 9.0})
+    rows = [
+        ("gb-ok", "monitoring", {"ewma": None}, []),
+        ("gb-learn", "learning", {}, []),
+        ("gb-late", "monitoring", {"ewma": later}, []),
+        ("gb-fault", "monitoring", {"ewma": None}, ["gap of 308 samples"]),
+        ("gb1", "monitoring", {"ewma": raised}, []),
+        ("gb-new", None, {}, []),
+    ]
+    text = fleet_markdown(rows)
+    order = [line.split("|")[1].strip() for line in text.splitlines() if line.startswith("| gb")]
+    assert order == ["gb1", "gb-late", "gb-fault", "gb-new", "gb-learn", "gb-ok"]
+    assert "6 gearboxes (2 alarm, 1 sensor fault, 1 waiting, 1 learning, 1 in control)" in text
+    assert f"**ALARM** ewma (std above) since {raised.window_end_s:.2f} s (window 12)" in text
+    assert "**SENSOR FAULT** gap of 308 samples" in text and "tab `gb-fault`" in text
+
+
+def test_the_fleet_tab_comes_first(synthetic_rrd):
+    import rerun.blueprint as rrb
+
+    from services.rerun_layout import FLEET_OVERVIEW
+
+    *_, view = synthetic_rrd
+    root = blueprint(view.layout(), orders=frozenset({"gb1"})).root_container
+    assert isinstance(root, rrb.Tabs)
+    _, rows, *_ = synthetic_rrd
+    latest = rows[FLEET_OVERVIEW][-1]["TextDocument:text"]
+    assert "| gb1 | **ALARM** ewma" in latest, latest
