@@ -461,6 +461,17 @@ class ConditionMonitor:
             return events
         return self._cut(int(first_index), x, tach if self.tach_source == "channel" else None)
 
+    def finish(self) -> list[Event]:
+        """The stream has ended (a file's end, a source that stopped): the samples the derived tach
+        still holds go into windows, with the angles it has (the last ones without); nothing to do
+        without a derived tach. The stream may go on afterwards: the tach is searched for again."""
+        if self._tracker is None:
+            return []
+        events: list[Event] = []
+        for segment in self._tracker.flush():
+            events += self._cut(segment.first_index, segment.samples, segment.pulses)
+        return events
+
     def _cut(self, first_index: int, x: np.ndarray, tach: np.ndarray | None) -> list[Event]:
         """Samples (with their tach pulses) into windows, and each window's events."""
         events: list[Event] = []

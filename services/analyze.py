@@ -137,9 +137,9 @@ class Analyzer:
         if self._pending[gearbox] >= BATCH_CHUNKS:
             self.drain(gearbox)
 
-    def drain(self, gearbox: str) -> None:
+    def drain(self, gearbox: str, final: bool = False) -> None:
         result = self.results[gearbox]
-        for topic, _, message in self.streams[gearbox].flush():
+        for topic, _, message in self.streams[gearbox].flush(final):
             if topic == "alarm":
                 result.alarms.append(message)
                 if self.on_alarm is not None:
@@ -154,7 +154,7 @@ class Analyzer:
 
     def finish(self, truncated: bool = False, stop_reason: str | None = None) -> Analysis:
         for gearbox in self.streams:
-            self.drain(gearbox)
+            self.drain(gearbox, final=True)  # the end of the input: as a source that stops
         seconds = time.perf_counter() - self.started
         for gearbox, stream in self.streams.items():
             result = self.results[gearbox]

@@ -372,14 +372,11 @@ class GearboxStream:
             return True
         return self._pending_samples >= self.monitor.config.window - self._fill
 
-    def flush(self) -> list[tuple[str, str | None, object]]:
+    def flush(self, final: bool = False) -> list[tuple[str, str | None, object]]:
         """Push what arrived into the ConditionMonitor; the messages its events make, as (topic,
         chart, message). Alarms come as models; features and chart points as a call that builds
-        the model, so that the node can put a turn's alarms before it spends time on the rest."""
-        from diagnostics.monitor import (
-            AlarmEvent, BaselineEvent, ChartEvent, FeatureEvent, GapEvent, RejectEvent, SensorFaultEvent,
-        )
-
+        the model, so that the node can put a turn's alarms before it spends time on the rest.
+        ``final``: the stream has ended, what the monitor still holds (a derived tach's delay) too."""
         out = []
         fs = self.sample_rate or 1.0
         for start, samples in self._runs():
@@ -402,50 +399,61 @@ class GearboxStream:
                 pulses = np.asarray(mine, dtype=np.int64)
             elif self.counters["tach"]:  # the stream has a tach channel, with no pulse here
                 pulses = _NO_PULSES
-            window_end = gap = rejected = None
-            for event in self.monitor.push(start, samples, pulses):
-                if isinstance(event, FeatureEvent):
-                    window_end = event.end_sample
-                    # Chart points and alarms of a window follow its FeatureEvent.
-                    self._last_window = (event.start_sample, event.end_sample)
-                    self.counters["windows"] += 1
-                    if self._fault_until is not None and event.start_sample >= self._fault_until:
-                        self.sensor_fault, self._fault_until, self.faults = False, None, []
-                        self.fault_changed = True
-                    out.append(("feature", None, partial(self._feature_sample, event, fs)))
-                elif isinstance(event, ChartEvent):
-                    out.append(("chart", event.chart, partial(self._chart_point, event, self._last_window, fs)))
-                elif isinstance(event, AlarmEvent):
-                    if event.transition == "raised":
-                        self.counters["alarms"] += 1
-                    out.append(("alarm", None, Alarm(
-                        gearbox=self.gearbox, chart=event.chart, feature=event.feature,
-                        window_index=event.window_index, window_start_s=event.start_sample / fs,
-                        window_end_s=event.end_sample / fs, statistic=event.statistic, cl=event.cl,
-                        ucl=event.ucl, lcl=event.lcl, direction=event.direction,
-                        transition=event.transition, severity=event.severity,
-                    )))
-                elif isinstance(event, SensorFaultEvent):
-                    # Comes before its window's FeatureEvent, which then does not clear the fault.
-                    self.counters["sensor_fault_windows"] += 1
-                    self._fault(f"sensor fault in window {event.window_index}: {'; '.join(event.faults)}")
-                elif isinstance(event, BaselineEvent):
-                    out.append(("baseline", None, event))
-                elif isinstance(event, RejectEvent):
-                    rejected = True
-                    self.reject(event.reason, f"{event.reason}: {event.detail}")
-                elif isinstance(event, GapEvent):
-                    gap = True
-            # Where the monitor's partial window now stands (a run is contiguous: a gap is at its start).
-            if rejected:
-                self._fill = None
-            elif window_end is not None:
-                self._fill = end - window_end
-            elif gap:
-                self._fill = end - start
-            elif self._fill is not None:
-                self._fill += end - start
+            self._handle(self.monitor.push(start, samples, pulses), start, end, out, fs)
+        if final:
+            end = self._next if self._next is not None else 0
+            self._handle(self.monitor.finish(), end, end, out, fs)
         return out
+
+    def _handle(self, events, start: int, end: int, out: list, fs: float) -> None:
+        """The messages of the events of one contiguous run of samples [start, end), into ``out``."""
+        from diagnostics.monitor import (
+            AlarmEvent, BaselineEvent, ChartEvent, FeatureEvent, GapEvent, RejectEvent, SensorFaultEvent,
+        )
+
+        window_end = gap = rejected = None
+        for event in events:
+            if isinstance(event, FeatureEvent):
+                window_end = event.end_sample
+                # Chart points and alarms of a window follow its FeatureEvent.
+                self._last_window = (event.start_sample, event.end_sample)
+                self.counters["windows"] += 1
+                if self._fault_until is not None and event.start_sample >= self._fault_until:
+                    self.sensor_fault, self._fault_until, self.faults = False, None, []
+                    self.fault_changed = True
+                out.append(("feature", None, partial(self._feature_sample, event, fs)))
+            elif isinstance(event, ChartEvent):
+                out.append(("chart", event.chart, partial(self._chart_point, event, self._last_window, fs)))
+            elif isinstance(event, AlarmEvent):
+                if event.transition == "raised":
+                    self.counters["alarms"] += 1
+                out.append(("alarm", None, Alarm(
+                    gearbox=self.gearbox, chart=event.chart, feature=event.feature,
+                    window_index=event.window_index, window_start_s=event.start_sample / fs,
+                    window_end_s=event.end_sample / fs, statistic=event.statistic, cl=event.cl,
+                    ucl=event.ucl, lcl=event.lcl, direction=event.direction,
+                    transition=event.transition, severity=event.severity,
+                )))
+            elif isinstance(event, SensorFaultEvent):
+                # Comes before its window's FeatureEvent, which then does not clear the fault.
+                self.counters["sensor_fault_windows"] += 1
+                self._fault(f"sensor fault in window {event.window_index}: {'; '.join(event.faults)}")
+            elif isinstance(event, BaselineEvent):
+                out.append(("baseline", None, event))
+            elif isinstance(event, RejectEvent):
+                rejected = True
+                self.reject(event.reason, f"{event.reason}: {event.detail}")
+            elif isinstance(event, GapEvent):
+                gap = True
+        # Where the monitor's partial window now stands (a run is contiguous: a gap is at its start).
+        if rejected:
+            self._fill = None
+        elif window_end is not None:
+            self._fill = end - window_end
+        elif gap:
+            self._fill = end - start
+        elif self._fill is not None:
+            self._fill += end - start
 
     def _feature_sample(self, event, fs: float) -> FeatureSample:
         return FeatureSample(
@@ -761,6 +769,9 @@ class MonitorNode:
                 elif topic == "tach":
                     stream.accept_tach(payload)
                 elif stream.accept_status(payload):
+                    # The stream ended on purpose: what the monitor still holds (a derived tach's
+                    # delay) is windowed now, as analyze does at the end of its input.
+                    self.process(stream, final=True)
                     self.save(stream)  # a restart must know the silence that follows is no fault
 
     def publish(self, stream: GearboxStream, messages) -> None:
@@ -838,10 +849,11 @@ class MonitorNode:
             gc.freeze()
             self._grown_at = None
 
-    def process(self, stream: GearboxStream) -> None:
-        """Push a gearbox's pending samples and publish what comes out."""
+    def process(self, stream: GearboxStream, final: bool = False) -> None:
+        """Push a gearbox's pending samples (``final``: and all it holds, the stream has ended) and
+        publish what comes out."""
         try:
-            self.publish(stream, stream.flush())
+            self.publish(stream, stream.flush(final))
         except Exception as exc:  # noqa: BLE001 - a node never dies on one gearbox's data
             self.failed(stream, exc)
 

@@ -288,6 +288,8 @@ def test_analyze_of_a_recording_without_a_tach_derives_it_for_the_synchronous_fe
     out = capsys.readouterr().out
     assert "baseline learned at window" in out and "rejected 0" in out
     assert "gb1: derived tach: harmonic 5 of the mesh followed" in out and "0 lost" in out
+    # The end of the input windows what the derived tach still held: every whole window is there.
+    assert f"{x.size // 2800} windows" in out
     assert main(["analyze", str(path), "--features", "fm4", "--learn", "10", "--tach", "channel"]) == 0
     assert "baseline learned" not in capsys.readouterr().out  # no revolutions: nothing to learn from
     # A harmonic the search cannot find: said, with the features left uncharted.
@@ -326,6 +328,7 @@ def test_the_monitor_node_derives_the_tach_of_a_stream_without_one(tmp_path):
     from gearmodel.gearbox import Gearbox
     from gearmodel.parameters import GearParameters
     from schemas import accel_chunk, keys
+    from schemas.messages import NodeStatus
     from services.config import MonitorNodeConfig
     from services.monitor import MonitorNode
     from services.session import open_session, zenoh_config
@@ -349,9 +352,15 @@ def test_the_monitor_node_derives_the_tach_of_a_stream_without_one(tmp_path):
                    for i in range(0, x.size, 308)], time.monotonic())
         node.send()
         stream = node.streams["gb1"]
+        held = x.size // 2800 - stream.counters["windows"]
+        # The source says it stopped: what the derived tach still held is windowed, as analyze does
+        # at the end of its input.
+        stopped = NodeStatus(gearbox="gb1", node="sim-test", role="sim", state="stopped", wall_time_s=time.time())
+        node.take([(keys.status("gb1"), stopped.model_dump_json().encode())], time.monotonic())
+        node.send()
         expected = stream.counters["windows"]
         got = wait_for(features, expected, timeout=30.0)
-    assert stream.monitor.tach_source == "derived" and expected >= 25
+    assert stream.monitor.tach_source == "derived" and held >= 1 and expected == x.size // 2800
     fm4 = [f["values"]["fm4"] for f in got if f["window_start_s"] > 0.7]
     assert len(got) == expected and fm4 and all(v is not None for v in fm4)
     counters = stream.status().counters
