@@ -287,9 +287,11 @@ class LossWatch:
         self.recent: dict[str, list[str]] = {}
         self.rates: dict[str, float] = {}
         self.untracked = 0
+        self.received = 0  # messages of every key received from Zenoh
         self.changed: set[str] = set()  # gearboxes with a loss not yet in a status
 
     def check(self, items: Sequence[Received]) -> None:
+        self.received += len(items)
         for key, payload, _, _ in items:
             if not key.endswith("/accel"):
                 continue
@@ -319,7 +321,8 @@ class LossWatch:
     def status(self, gearbox: str, state: str) -> NodeStatus:
         stream = self.streams[gearbox]
         counters = {"chunks": stream.chunks, "samples": stream.samples, "gaps": stream.gaps,
-                    "missed_samples": stream.missing_samples, "overlaps": stream.overlaps}
+                    "missed_samples": stream.missing_samples, "overlaps": stream.overlaps,
+                    "messages_received": self.received}
         if self.untracked:
             counters["untracked_chunks"] = self.untracked
         return NodeStatus(

@@ -20,6 +20,7 @@ from schemas import keys
 from services.analyze import analyze
 from services.session import open_session, zenoh_config
 from services.up import NodeProcess, free_port
+from test_reliability_harness import Traffic, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 ALARM_SCHEMA = json.loads((ROOT / "schemas" / "json" / "alarm.schema.json").read_text())
@@ -67,6 +68,13 @@ def wait_alive(session, role: str, timeout: float = 30.0) -> None:
     raise AssertionError(f"no {role} became alive")
 
 
+def every_alarm_heard(listener: Listener, traffic: Traffic, timeout: float = 60.0) -> None:
+    """Until the monitor's status, once it has charted every window, counts as many alarms as the
+    listener received."""
+    assert wait_for(lambda: (s := traffic.last("monitor", GEARBOX)) is not None and s.counters["windows"] == WINDOWS
+                    and s.counters["alarms"] == len(listener.alarms), timeout), (traffic.last("monitor"), len(listener.alarms))
+
+
 def essentials(alarms) -> list[tuple]:
     return [(a["chart"], a["feature"], a["window_index"], a["transition"], a["direction"], a["statistic"])
             for a in alarms]
@@ -96,6 +104,7 @@ def recorded(tmp_path_factory):
                 open_session(zenoh_config(connect=[live_net])) as live_session, \
                 open_session(zenoh_config(connect=[replay_net])) as replay_session:
             live_listener, replay_listener = Listener(live_session), Listener(replay_session)
+            live_traffic, replay_traffic = Traffic(live_session), Traffic(replay_session)
             live_monitor, fresh_monitor = monitor(live_net, "state-live"), monitor(replay_net, "state-replay")
             recorder = NodeProcess("record", "--connect", live_net, "--out", str(tmp / "live.mcap"),
                                    "--keys", f"gearmon/{GEARBOX}/**")
@@ -107,7 +116,8 @@ def recorded(tmp_path_factory):
             nodes.append(sim)
             assert sim.wait(90) == 0
             live_listener.wait_windows(live_session, WINDOWS)
-            time.sleep(0.3)  # the last alarms and status reach the recorder
+            every_alarm_heard(live_listener, live_traffic)
+            assert live_traffic.recorder_has_all(prefix=f"gearmon/{GEARBOX}/"), live_traffic.last("record")
             assert recorder.stop(30) == 0
             assert live_monitor.stop(30) == 0
             live = list(live_listener.alarms)
@@ -118,7 +128,7 @@ def recorded(tmp_path_factory):
             nodes.append(replay)
             assert replay.wait(60) == 0
             replay_listener.wait_windows(replay_session, WINDOWS)
-            time.sleep(0.3)
+            every_alarm_heard(replay_listener, replay_traffic)
             assert fresh_monitor.stop(30) == 0
             replayed = list(replay_listener.alarms)
             live_listener.close()

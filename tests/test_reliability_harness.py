@@ -258,3 +258,62 @@ def run_gearmon(args: list[str], cwd: Path, timeout: float = 60.0) -> subprocess
     return subprocess.run([*GEARMON, *args], capture_output=True, text=True, cwd=cwd, timeout=timeout,
                           stdin=subprocess.DEVNULL, env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
+
+
+class Traffic:
+    """Everything the router delivers on ``gearmon/**``, counted from before the first sample, so
+    that a test can wait until a recorder or a viewer has received all of it (their statuses count
+    what they received) instead of sleeping "long enough".
+
+    Subscribe (construct) before the nodes whose traffic is counted start publishing."""
+
+    def __init__(self, session):
+        import threading
+
+        from schemas.messages import NodeStatus
+
+        self._lock = threading.Lock()
+        self._status = NodeStatus
+        self.seen: dict[str, int] = {}  # key -> messages, the recorder's own statuses left out
+        self.statuses: list = []  # every NodeStatus, in arrival order
+        self._subscriber = session.declare_subscriber("gearmon/**", self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        key = str(sample.key_expr)
+        status = None
+        if key.endswith("/status"):
+            try:
+                status = self._status.model_validate_json(sample.payload.to_bytes())
+            except ValueError:
+                pass
+        with self._lock:
+            if status is not None:
+                self.statuses.append(status)
+            if status is None or status.role != "record":  # the recorder does not receive its own
+                self.seen[key] = self.seen.get(key, 0) + 1
+
+    def count(self, prefix: str = "gearmon/") -> int:
+        with self._lock:
+            return sum(n for key, n in self.seen.items() if key.startswith(prefix))
+
+    def last(self, role: str, gearbox: str | None = None):
+        with self._lock:
+            mine = [s for s in self.statuses if s.role == role and (gearbox is None or s.gearbox == gearbox)]
+        return mine[-1] if mine else None
+
+    def recorder_has_all(self, timeout: float = 60.0, prefix: str = "gearmon/") -> bool:
+        """Wait until a recorder's status says it received at least every message seen so far (of
+        the keys under ``prefix``: those it records)."""
+        target = self.count(prefix)
+        return wait_for(lambda: (s := self.last("record")) is not None
+                        and s.counters.get("messages_received", 0) >= target, timeout)
+
+    def viewer_has_all(self, gearbox: str, timeout: float = 60.0) -> bool:
+        """Wait until a viewer's status says it was offered at least every message of ``gearbox``
+        seen so far (its own statuses reach it too, at once: never fewer than here)."""
+        target = self.count(f"gearmon/{gearbox}/")
+        offered = lambda s: sum(s.counters.get(k, 0) for k in ("accepted", "dropped_raw", "dropped_events"))  # noqa: E731
+        return wait_for(lambda: (s := self.last("view", gearbox)) is not None and offered(s) >= target, timeout)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()

@@ -16,7 +16,7 @@ import zenoh
 
 from schemas.messages import NodeStatus
 from test_faults import FS, accel_chunks, holes
-from test_reliability_harness import Node, client_config, free_port, wait_for
+from test_reliability_harness import Node, Traffic, client_config, free_port, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 
 WINDOW = 2800
@@ -44,6 +44,7 @@ class Chain:
         self.session = zenoh.open(client_config(self.port))
         self.session.declare_subscriber("gearmon/g1/status", lambda s: self.statuses.append(
             NodeStatus.model_validate_json(s.payload.to_bytes())))
+        self.traffic = Traffic(self.session)
         self.monitor = Node(["monitor", "--gearbox", "g1", "--state-dir", str(self.tmp / "state"), *self.connect],
                             self.tmp).start()
         self.recorder = Node(["record", "--out", str(self.out), "--state-timeout", "0.1", *self.connect,
@@ -105,7 +106,7 @@ def test_sustained_load_loses_no_sample(tmp_path):
         assert sim.wait(120) == 0, sim.stderr()
         took = time.monotonic() - started
         status = check_nothing_lost(chain, total)
-        time.sleep(1.5)  # the recorder's last flush
+        assert chain.traffic.recorder_has_all(), chain.traffic.last("record")
     chunks = accel_chunks(chain.out)
     assert chunks[0][0] == 0 and not holes(chunks) and chunks[-1][0] + chunks[-1][1] == total
     windows = total // WINDOW
@@ -124,12 +125,19 @@ def test_a_consumer_that_cannot_keep_up_slows_the_chain_and_is_reported(tmp_path
         assert wait_for(lambda: (s := chain.last_status("sim")) is not None and s.counters["samples"] > 0, 30), \
             sim.stderr()
         chain.recorder.signal(signal.SIGSTOP)  # the recorder stops reading: its buffers fill up
-        time.sleep(pause)
+        stalled = time.monotonic()
+        # Until the chain is seen blocked behind it (no status reaches anyone: the router holds
+        # everything the recorder subscribes to), then on until `pause` has passed, never longer:
+        # under the router's 5 s wait_before_close, beyond which it would drop the recorder's link.
+        heard = lambda: chain.statuses[-1].wall_time_s  # noqa: E731
+        blocked = wait_for(lambda: time.time() - heard() > 1.0, pause - 0.5, period=0.02)
+        wait_for(lambda: time.monotonic() - stalled > pause, pause)
         chain.recorder.signal(signal.SIGCONT)
+        assert blocked, "the chain never waited for the stalled recorder"
         assert sim.wait(120) == 0, sim.stderr()
         check_nothing_lost(chain, total)
         sim_status = chain.last_status("sim")
-        time.sleep(1.5)
+        assert chain.traffic.recorder_has_all(), chain.traffic.last("record")
     chunks = accel_chunks(chain.out)
     assert chunks[0][0] == 0 and not holes(chunks) and chunks[-1][0] + chunks[-1][1] == total
     late = sim_status.counters["late_chunks"]
@@ -155,9 +163,11 @@ def test_a_recorder_with_a_tiny_inbox_records_every_sample_and_stops_cleanly_whe
                         name="sim-g1").start()
             assert done.wait(60) == 0, done.stderr()
             # Then SIGINT while a publisher at full speed keeps the inbox full: no hang at shutdown.
+            traffic = Traffic(session)
             with Node(["sim", "--gearbox", "g2", "--speed", "max", *connect], tmp_path, name="sim-g2") as busy:
-                assert wait_for(lambda: "speed" in busy.stderr(), 30), busy.stderr()
-                time.sleep(1.0)
+                # The recorder busy with g2 (its status counts g2's chunks), the inbox full.
+                assert wait_for(lambda: (s := traffic.last("record", "g2")) is not None and s.counters["chunks"] > 200,
+                                60), busy.stderr()
                 stopped = time.monotonic()
                 recorder.signal(signal.SIGINT)
                 code = recorder.wait(20)

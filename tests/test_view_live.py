@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 
 from diagnostics.baseline import Baseline
 from schemas import accel_chunk
@@ -19,6 +20,7 @@ from services.recording import RecordingReader
 from services.rerun_layout import GearboxPaths
 from services.up import NodeProcess, free_port, wait_for_port
 from services.view import recorded_rows
+from test_reliability_harness import Traffic, client_config, wait_for
 
 ONSET = 3.0  # s of sensor time: 33 windows, the first LEARN of them phase I
 LEARN = 20
@@ -31,22 +33,15 @@ def _rows(rows, entity):
     return [r for r in rows.get(entity, []) if "sensor_time" in r]
 
 
-def _wait_until_subscribed(endpoint, mcap, nodes, timeout=60.0):
-    """Until the monitor and the view are alive (their liveliness tokens) and the recorder has
-    opened its file, so that all three see the stream from its first sample."""
-    from services.session import open_session, zenoh_config
-
+def _wait_until_subscribed(session, nodes, timeout=60.0, roles=("monitor", "record", "view")):
+    """Until the monitor, the recorder and the view show their liveliness tokens (each declares it
+    once subscribed), so that all three see the stream from its first sample."""
     deadline = time.monotonic() + timeout
-    with open_session(zenoh_config(connect=[endpoint])) as session:
-        for role in ("monitor", "view"):
-            while not list(session.liveliness().get(f"gearmon/node/{role}/*", timeout=1.0)):
-                dead = [n.command for n in nodes if not n.alive()]
-                assert not dead and time.monotonic() < deadline, f"not alive: {role} (exited: {dead})"
-                time.sleep(0.1)
-    while not mcap.exists():
-        assert time.monotonic() < deadline, "the recorder did not open its file"
-        time.sleep(0.1)
-    time.sleep(0.5)  # the recorder subscribes just after opening its file; the monitor after its token
+    for role in roles:
+        while not list(session.liveliness().get(f"gearmon/node/{role}/*", timeout=1.0)):
+            dead = [n.command for n in nodes if not n.alive()]
+            assert not dead and time.monotonic() < deadline, f"not alive: {role} (exited: {dead})"
+            time.sleep(0.1)
 
 
 @pytest.fixture(scope="module")
@@ -57,27 +52,38 @@ def live_run(tmp_path_factory):
     connect = ["--connect", endpoint]
     logs = open(tmp / "nodes.log", "wb")
     nodes = []
+    observer = None
     try:
         router = NodeProcess("router", "--listen", endpoint, stdout=logs, stderr=logs)
         nodes.append(router)
         wait_for_port("127.0.0.1", port, process=router)
+        observer = zenoh.open(client_config(port))
+        traffic = Traffic(observer)  # counts from before the first sample
         monitor = NodeProcess("monitor", "--gearbox", "gb1", "--learn", LEARN, "--state-dir", tmp / "state",
                               *connect, stdout=logs, stderr=logs)
         record = NodeProcess("record", "--out", tmp / "run.mcap", *connect, stdout=logs, stderr=logs)
         view = NodeProcess("view", "--save", tmp / "live.rrd", *connect,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         nodes += [monitor, record, view]
-        _wait_until_subscribed(endpoint, tmp / "run.mcap", (monitor, record, view))
+        _wait_until_subscribed(observer, (monitor, record, view))
         sim = NodeProcess("sim", "--gearbox", "gb1", "--crack", 0.10, "--onset", ONSET, "--speed", 4,
                           "--duration", DURATION, *connect, stdout=logs, stderr=logs)
         nodes.append(sim)
-        assert sim.wait(timeout=40) == 0
-        time.sleep(1.5)  # the last windows pass monitor, recorder and viewer
+        assert sim.wait(timeout=120) == 0
+        # The last windows through the monitor, then everything it and the simulator published
+        # received by the recorder and the viewer (their statuses count it).
+        total = round(DURATION * 30800)
+        assert wait_for(lambda: (s := traffic.last("monitor", "gb1")) is not None and s.last_index == total - 1
+                        and s.counters["windows"] == total // 2800, 60), traffic.last("monitor", "gb1")
+        assert traffic.recorder_has_all(), traffic.last("record")
+        assert traffic.viewer_has_all("gb1"), traffic.last("view", "gb1")
         codes = {n.command: n.stop() for n in (monitor, record, view)}
         view_err = view.proc.stderr.read().decode()
     finally:
         for node in reversed(nodes):
             node.stop()
+        if observer is not None:
+            observer.close()
         logs.close()
     return tmp, codes, view_err
 
@@ -184,6 +190,8 @@ def test_serve_web_binds_loopback_only_and_stops_with_the_view(tmp_path):
         view = NodeProcess("view", "--serve-web", "--web-port", web_port, "--grpc-port", grpc_port,
                            "--connect", endpoint, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         wait_for_port("127.0.0.1", web_port, timeout=30, process=view)
+        with zenoh.open(client_config(router_port)) as session:  # running, not still opening its session
+            _wait_until_subscribed(session, (router, view), roles=("view",))
         loopback = "0100007F"  # 127.0.0.1, little-endian hex
         assert _listening(web_port) == [loopback]
         assert _listening(grpc_port) == [loopback]
