@@ -12,7 +12,7 @@ other by sample index. Samples lost on the way to it (a recorder stalled longer 
 waits for it: zenoh then drops what it queued, see docs/reliability.md) are reported the moment
 the next chunk shows the hole: one stderr line naming the gearbox, the index range, the number of
 samples and the seconds of signal, and the recorder's status (gearmon/<gearbox>/status, role
-"record", also written into the recording) counts them (gaps, missed_samples) and lists the last
+"record") counts them (gaps, missed_samples) and lists the last
 losses. The status goes out every --status-period seconds for each gearbox recorded.
 
 At most --inbox messages wait between Zenoh and the writer: when the writer falls behind, the
@@ -272,33 +272,45 @@ class PhaseWatch:
 
 
 class LossWatch:
-    """The recorder's own check that it got every sample: the acceleration chunks of each gearbox,
-    in the order they arrive, must follow each other by sample index (services.continuity). A hole
-    is reported at once (``say``, one line) and counted in the recorder's status of that gearbox.
+    """The recorder's own account of what it received, per gearbox: every message counted, and
+    the acceleration chunks, in the order they arrive, checked to follow each other by sample
+    index (services.continuity). A hole is reported at once (``say``, one line) and counted in
+    the recorder's status of that gearbox.
 
-    At most ``max_streams`` gearboxes are followed (beyond them chunks are counted as
-    ``untracked``); chunks that do not decode or whose key is no gearbox id are not checked."""
+    At most ``max_streams`` gearboxes are followed (beyond them messages are counted as
+    ``untracked``); keys that hold no gearbox id, and chunks that do not decode, are counted
+    in ``messages_received`` only."""
 
     RECENT = 5  # losses listed in a status
+    _KEYS_CACHED = 4096
 
     def __init__(self, node: str, say: Callable[[str], None], max_streams: int = 4096):
         self.node, self.say, self.max_streams = node, say, max_streams
         self.streams: dict[str, IndexContinuity] = {}
+        self.messages: dict[str, int] = {}  # gearbox -> messages received on its keys
         self.recent: dict[str, list[str]] = {}
-        self.rates: dict[str, float] = {}
         self.untracked = 0
         self.received = 0  # messages of every key received from Zenoh
         self.changed: set[str] = set()  # gearboxes with a loss not yet in a status
+        self._gearbox_of: dict[str, str | None] = {}
+
+    def _gearbox(self, key: str) -> str | None:
+        gearbox = self._gearbox_of.get(key, "")
+        if gearbox == "":
+            try:
+                gearbox = keys.check_gearbox_id(keys.gearbox_of(key))
+            except ValueError:
+                gearbox = None
+            if len(self._gearbox_of) >= self._KEYS_CACHED:  # odd keys by the thousand: no growing cache
+                self._gearbox_of.clear()
+            self._gearbox_of[key] = gearbox
+        return gearbox
 
     def check(self, items: Sequence[Received]) -> None:
         self.received += len(items)
         for key, payload, _, _ in items:
-            if not key.endswith("/accel"):
-                continue
-            try:
-                gearbox = keys.check_gearbox_id(keys.gearbox_of(key))
-                chunk = accel_chunk.decode(payload)
-            except ValueError:  # ChunkDecodeError included: the monitor rejects and counts those
+            gearbox = self._gearbox(key)
+            if gearbox is None:
                 continue
             stream = self.streams.get(gearbox)
             if stream is None:
@@ -306,7 +318,14 @@ class LossWatch:
                     self.untracked += 1
                     continue
                 stream = self.streams[gearbox] = IndexContinuity()
-            self.rates[gearbox] = chunk.sample_rate
+                self.messages[gearbox] = 0
+            self.messages[gearbox] += 1
+            if not key.endswith("/accel"):
+                continue
+            try:
+                chunk = accel_chunk.decode(payload)
+            except ValueError:  # ChunkDecodeError: the monitor rejects and counts those
+                continue
             hole = stream.push(chunk.first_index, chunk.samples.size)
             if hole is not None:
                 seconds = hole.missing / chunk.sample_rate
@@ -322,9 +341,9 @@ class LossWatch:
         stream = self.streams[gearbox]
         counters = {"chunks": stream.chunks, "samples": stream.samples, "gaps": stream.gaps,
                     "missed_samples": stream.missing_samples, "overlaps": stream.overlaps,
-                    "messages_received": self.received}
+                    "messages": self.messages[gearbox], "messages_received": self.received}
         if self.untracked:
-            counters["untracked_chunks"] = self.untracked
+            counters["untracked_messages"] = self.untracked
         return NodeStatus(
             gearbox=gearbox, node=self.node, role="record", state=state, faults=list(self.recent.get(gearbox, ())),
             counters=counters, last_index=None if stream.end is None else stream.end - 1, wall_time_s=time.time(),
@@ -392,36 +411,28 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
     losses = LossWatch(me, say=lambda line: sys.stderr.write(f"gearmon record: {line}\n"))
     next_status: dict[str, float] = {}  # gearbox -> monotonic time of its next status
     sweep = [0.0]  # when the gearboxes' status times are looked at next
-    recorded_keys = key_expression(config.keys)
     recorder.losses = losses
 
     def statuses(session, state: str = "running", every: bool = False) -> None:
         """The status of each gearbox whose time has come (or that just lost samples, or all with
-        ``every``): published to the others and written into the recording."""
+        ``every``), published to the other nodes."""
         now = time.monotonic()
-        if not (every or losses.changed or now >= sweep[0]):
+        if session is None or not (every or losses.changed or now >= sweep[0]):
             return
         sweep[0] = now + min(0.1, config.status_period)
         due = [g for g in losses.streams if every or g in losses.changed or now >= next_status.get(g, 0.0)]
         losses.changed.clear()
-        items = []
         for gearbox in due:
             next_status[gearbox] = now + config.status_period
             try:
                 payload = losses.status(gearbox, state).model_dump_json().encode()
             except ValueError:  # an id the status schema refuses: its stream is checked, not reported
                 continue
-            key = keys.status(gearbox)
-            if recorded_keys.includes(zenoh.KeyExpr(key)):  # in the file too if --keys takes statuses
-                items.append(Received(key, payload, "application/json", time.time_ns()))
-            if session is not None:
-                try:  # not to itself: its own subscriber would block on its own full inbox
-                    session.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON,
-                                allowed_destination=zenoh.Locality.REMOTE)
-                except Exception:  # noqa: BLE001 - a status that cannot go out must not stop a recording
-                    pass
-        if items:
-            recorder.write_many(items, now)
+            try:  # not to itself: its own subscriber would block on its own full inbox
+                session.put(keys.status(gearbox), payload, encoding=zenoh.Encoding.APPLICATION_JSON,
+                            allowed_destination=zenoh.Locality.REMOTE)
+            except Exception:  # noqa: BLE001 - a status that cannot go out must not stop a recording
+                pass
 
     def handle(items: list[Received | StateReply], session) -> None:
         """Write items in order; with a session, ask a monitor whose phase changed for its state and

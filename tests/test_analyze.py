@@ -117,7 +117,7 @@ def recorded(tmp_path_factory):
             assert sim.wait(90) == 0
             live_listener.wait_windows(live_session, WINDOWS)
             every_alarm_heard(live_listener, live_traffic)
-            assert live_traffic.recorder_has_all(prefix=f"gearmon/{GEARBOX}/"), live_traffic.last("record")
+            assert live_traffic.recorder_has_all(GEARBOX), live_traffic.last("record")
             assert recorder.stop(30) == 0
             assert live_monitor.stop(30) == 0
             live = list(live_listener.alarms)

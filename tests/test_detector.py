@@ -6,6 +6,7 @@ crack-signature preset and the alarm printer, each a subprocess, over Zenoh on 1
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -181,12 +182,19 @@ def test_the_monitor_with_the_preset_detects_a_1_percent_crack_after_the_onset_a
 
 def test_up_passes_the_preset_to_its_monitor_with_the_preset_phase_one(preset_file, tmp_path):
     port = free_port()
-    up = subprocess.run(
-        [str(ROOT / ".venv" / "bin" / "gearmon"), "up", "--detector", str(preset_file), "--duration", "2",
+    up = subprocess.Popen(
+        [str(ROOT / ".venv" / "bin" / "gearmon"), "up", "--detector", str(preset_file), "--duration", "0",
          "--speed", "max", "--no-view", "--no-record", "--listen", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=60)
-    assert up.returncode == 0, up.stderr
-    assert "phase I on the first 300 windows" in up.stderr
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # Until the monitor has saved the gearbox's state (however slow the start-up), then Ctrl-C.
+    state = tmp_path / "state" / "gb1.state.json"
+    deadline = time.monotonic() + 120
+    while not state.exists() and up.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    up.send_signal(signal.SIGINT)
+    _, err = up.communicate(timeout=60)
+    assert up.returncode == 0, err
+    assert "phase I on the first 300 windows" in err
     saved = json.loads((tmp_path / "state" / "gb1.state.json").read_text())
     assert saved["monitor"]["config"]["features"] == ["crack_signature"] and saved["monitor"]["config"]["learn_windows"] == 300
     assert saved["monitor"]["config"]["signature"] == json.loads(preset_file.read_text())["signature"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import signal
+import threading
 import time
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from mcap.exceptions import McapError
 from mcap.stream_reader import StreamReader
 
 from schemas import accel_chunk, accel_protobuf
+from schemas.messages import NodeStatus
 from test_reliability_harness import Node, client_config, free_port, on_tmpfs, run_gearmon, tmpfs_available, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 
@@ -65,7 +67,9 @@ def connect(port: int) -> list[str]:
 def test_router_restarted_mid_run_nodes_reconnect_and_the_gap_is_reported(tmp_path):
     port = free_port()
     out = tmp_path / "run.mcap"
-    duration, speed = 30.0, 5.0  # 6 s of wall time
+    # 12 s of wall time: the stream outlasts the reconnections (zenoh's back-off reaches 4 s), so the
+    # outage is a hole inside it, not its end.
+    duration, speed = 60.0, 5.0
     first = router(port, tmp_path, "router-1").start()
     try:
         assert wait_for(lambda: "listening" in first.stderr(), 10), first.stderr()
@@ -84,11 +88,24 @@ def test_router_restarted_mid_run_nodes_reconnect_and_the_gap_is_reported(tmp_pa
                 assert wait_for(lambda: len(seen) >= chunks_per_s, 30), sim.stderr()
             first.proc.kill()  # the router dies outright, links drop
             first.wait(10)
-            time.sleep(1.0)
+            time.sleep(1.0)  # the outage
             second = router(port, tmp_path, "router-2").start()
             try:
                 assert sim.wait(timeout=duration / speed + 30) == 0, sim.stderr()
-                time.sleep(1.0)
+                # Until the recorder's own status says it has the stream's last sample.
+                total = round(duration * FS)
+                with zenoh.open(client_config(port)) as observer:
+                    done = threading.Event()
+                    seen_statuses = []
+
+                    def on_status(sample) -> None:
+                        status = NodeStatus.model_validate_json(sample.payload.to_bytes())
+                        seen_statuses.append(status)
+                        if status.role == "record" and status.last_index == total - 1:
+                            done.set()
+
+                    observer.declare_subscriber("gearmon/g1/status", on_status)
+                    assert done.wait(60), (recorder.stderr(), seen_statuses[-3:])
                 assert recorder.alive(), recorder.stderr()
             finally:
                 recorder.stop()
@@ -241,12 +258,14 @@ def test_monitor_killed_and_restarted_resumes_from_its_saved_baseline_and_charts
             with Node(["sim", "--gearbox", "g1", "--speed", "4", "--duration", "60", *connect(port)], tmp_path) as sim:
                 assert wait_for(lambda: len(charts) >= 20, 60), first.stderr()
                 before = saved_state()
-                time.sleep(0.8)  # at least one periodic save after the state we compare against
+                # At least one periodic save after the state we compare against.
+                saved = lambda: json.loads((state / "g1.state.json").read_text())["counters"]["windows"]  # noqa: E731
+                assert wait_for(lambda: saved() > before.counters["windows"], 30), first.stderr()
                 first.proc.kill()
                 first.wait(10)
                 charts_before = list(charts)
                 saved_file = json.loads((state / "g1.state.json").read_text())
-                time.sleep(1.0)
+                time.sleep(1.0)  # the outage
                 second = Node(monitor_args, tmp_path, name="monitor-2").start()
                 try:
                     assert wait_for(lambda: len(charts) >= len(charts_before) + 10, 60), second.stderr()
@@ -283,14 +302,15 @@ def test_a_node_waiting_for_its_router_stops_on_a_signal(tmp_path, sig):
     """Clients wait for their router without limit; Ctrl-C or `docker stop` must still stop them."""
     port = free_port()  # no router there
     node = Node(["alarms", *connect(port)], tmp_path).start()
-    time.sleep(2.0)  # well inside zenoh.open, waiting
+    # Well inside zenoh.open, waiting: it says so.
+    assert wait_for(lambda: "waiting for the router" in node.stderr(), 30), node.stderr()
     assert node.alive(), node.stderr()
     signalled = time.monotonic()
     node.signal(sig)
     code = node.wait(10)
     took = time.monotonic() - signalled
     assert code == 130, (code, node.stderr())
-    assert "Traceback" not in node.stderr()
+    assert "Traceback" not in node.stderr() and "error" not in node.stderr()
     print(f"{sig.name} while waiting for the router: exit {code} after {took * 1000:.0f} ms")
 
 
@@ -344,7 +364,8 @@ def test_a_dead_sensor_is_a_stale_sensor_fault_of_its_gearbox_only_cleared_when_
                 fault = next(s for s in monitor_status("g1", killed) if s.sensor_fault)
                 assert any(f.startswith("stale") for f in fault.faults), fault.faults
                 assert fault.counters["silences"] == 1
-                time.sleep(1.0)  # the live gearbox is untouched meanwhile
+                # The live gearbox is untouched meanwhile: two of its statuses since, both clean.
+                assert wait_for(lambda: len(monitor_status("g2", killed)) >= 2, 10), monitor.stderr()
                 assert not any(s.sensor_fault for s in monitor_status("g2", killed)), monitor_status("g2", killed)
                 resumed = time.monotonic()
                 with sim("g1"):

@@ -35,6 +35,7 @@ from services.recording import (
 )
 from services.recover import recover
 from services.session import open_session, zenoh_config
+from test_reliability_harness import Traffic, wait_for
 
 FS = 30800.0
 CHUNK = 308  # 10 ms
@@ -210,8 +211,9 @@ def test_monitor_state_goes_into_metadata(router, tmp_path):
         thread = threading.Thread(target=lambda: done.append(record_main(config, stop=stop)))
         thread.start()
         _wait_matching(pub)
+        traffic = Traffic(session)
         pub.put(alarm_payload(3))
-        time.sleep(0.3)
+        assert traffic.recorder_has_all("gbq"), traffic.last("record")  # its status counts the alarm
         stop.set()
         thread.join(30)
         queryable.undeclare()
@@ -263,6 +265,7 @@ def test_sigint_finishes_and_sigkill_loses_at_most_the_flush_interval(router, tm
                 assert time.monotonic() < deadline, "the recorders did not come up"
                 time.sleep(0.05)
             _wait_matching(pub)
+            traffic = Traffic(session)
             start, k, killed_at = time.monotonic(), 0, None
             while time.monotonic() - start < 3.0:
                 if killed_at is None and time.monotonic() - start > 2.2:
@@ -274,7 +277,9 @@ def test_sigint_finishes_and_sigkill_loses_at_most_the_flush_interval(router, tm
                 k += 1
                 time.sleep(max(0.0, start + k * CHUNK / FS - time.monotonic()))
             published = k
-            time.sleep(0.3)
+            rec_kill.wait(10)  # only rec_int's statuses from here on
+            assert wait_for(lambda: (st := traffic.last("record", "gbk")) is not None
+                            and st.counters["chunks"] == published, 30), traffic.last("record", "gbk")
             rec_int.send_signal(signal.SIGINT)
             assert rec_int.wait(30) == 0, rec_int.stderr.read()
             rec_kill.wait(10)

@@ -177,7 +177,7 @@ def test_a_real_recording_damaged_in_two_places_keeps_every_other_chunk(tmp_path
     """A file written by `gearmon record` from a running simulator: one chunk's bytes flipped, a
     block cut out of another; `gearmon recover` keeps the rest, and the holes are exactly those chunks."""
     import zenoh
-    from test_reliability_harness import Node, client_config, free_port, run_gearmon, wait_for
+    from test_reliability_harness import Node, Traffic, client_config, free_port, run_gearmon, wait_for
 
     port = free_port()
     out = tmp_path / "run.mcap"
@@ -189,9 +189,12 @@ def test_a_real_recording_damaged_in_two_places_keeps_every_other_chunk(tmp_path
             with zenoh.open(client_config(port)) as session:  # its token: it is subscribed
                 assert wait_for(lambda: any(True for _ in session.liveliness().get("gearmon/node/record/*", timeout=1.0)),
                                 30), recorder.stderr()
-            sim = run_gearmon(["sim", "--gearbox", "g1", "--speed", "max", "--duration", "3", *connect], tmp_path)
-            assert sim.returncode == 0, sim.stderr
-            time.sleep(1.0)
+                traffic = Traffic(session)
+                sim = run_gearmon(["sim", "--gearbox", "g1", "--speed", "max", "--duration", "3", *connect], tmp_path)
+                assert sim.returncode == 0, sim.stderr
+                # Until the recorder's status says it has the last sample.
+                assert wait_for(lambda: (s := traffic.last("record", "g1")) is not None
+                                and s.last_index == round(3 * 30800) - 1, 60), traffic.last("record", "g1")
     with open(out, "rb") as f:
         chunk_indexes = make_reader(f).get_summary().chunk_indexes
     assert len(chunk_indexes) > 20

@@ -24,7 +24,7 @@ from diagnostics.monitor import AlarmEvent, ChartEvent, ConditionMonitor
 from schemas import accel_chunk
 from schemas.messages import ChartPoint, NodeStatus
 from services.config import MonitorNodeConfig
-from test_reliability_harness import Node, client_config, connected_to, free_port, wait_for
+from test_reliability_harness import Node, Traffic, client_config, free_port, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 
 FS = 30800.0
@@ -285,18 +285,20 @@ def test_every_node_survives_garbage_on_every_key(tmp_path):
             with zenoh.open(client_config(port)) as session:
                 publishers = {t: session.declare_publisher(f"gearmon/g1/{t}", congestion_control=zenoh.CongestionControl.BLOCK)
                               for t in topics}
-                # Every node holds its link to the router (its session is open), then has a moment
-                # to declare its subscribers.
-                for node in nodes:
-                    assert wait_for(lambda: connected_to(node.pid, port) or not node.alive(), 60), node.stderr()
+                # Every node subscribed: each declares its liveliness token once it is.
+                for role in ("monitor", "record", "alarms", "view"):
+                    assert wait_for(lambda: any(True for _ in session.liveliness().get(f"gearmon/node/{role}/*", timeout=1.0))
+                                    or not all(n.alive() for n in nodes), 60), {n.name: n.stderr()[-800:] for n in nodes}
                 assert wait_for(lambda: all(p.matching_status.matching for p in publishers.values()), 30)
-                time.sleep(1.5)
+                traffic = Traffic(session)
                 bad = [b"", b"{", b"null", b"[]", b'{"schema_version": 99}', b'{"gearbox": 5}', b"\xff\xfe" * 40,
                        json.dumps({"gearbox": "g1", "window_index": -1}).encode()]
                 for i in range(3000):
                     payload = bad[i % len(bad)] if i % 3 else rng.bytes(int(rng.integers(1, 3000)))
                     publishers[topics[i % len(topics)]].put(payload)
-                time.sleep(2.0)
+                # Until the recorder and the viewer have received all of it (their statuses say so).
+                assert traffic.recorder_has_all("g1") and traffic.viewer_has_all("g1"), (
+                    traffic.last("record"), traffic.last("view"), {n.name: n.stderr()[-800:] for n in nodes})
                 dead = [n.name for n in nodes if not n.alive()]
                 assert not dead, {n.name: n.stderr()[-800:] for n in nodes if not n.alive()}
         finally:

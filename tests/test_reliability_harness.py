@@ -301,12 +301,15 @@ class Traffic:
             mine = [s for s in self.statuses if s.role == role and (gearbox is None or s.gearbox == gearbox)]
         return mine[-1] if mine else None
 
-    def recorder_has_all(self, timeout: float = 60.0, prefix: str = "gearmon/") -> bool:
-        """Wait until a recorder's status says it received at least every message seen so far (of
-        the keys under ``prefix``: those it records)."""
-        target = self.count(prefix)
-        return wait_for(lambda: (s := self.last("record")) is not None
-                        and s.counters.get("messages_received", 0) >= target, timeout)
+    def recorder_has_all(self, gearbox: str | None = None, timeout: float = 60.0) -> bool:
+        """Wait until a recorder's status says it received at least every message seen so far: of
+        ``gearbox`` (its status counts the messages of the gearbox's keys), or of every key."""
+        if gearbox is None:
+            target, counter = self.count(), "messages_received"
+        else:
+            target, counter = self.count(f"gearmon/{gearbox}/"), "messages"
+        return wait_for(lambda: (s := self.last("record", gearbox)) is not None
+                        and s.counters.get(counter, 0) >= target, timeout)
 
     def viewer_has_all(self, gearbox: str, timeout: float = 60.0) -> bool:
         """Wait until a viewer's status says it was offered at least every message of ``gearbox``

@@ -27,8 +27,8 @@ class Chain:
 
     def __init__(self, tmp_path, port: int, small_socket_buffers: bool = False):
         self.tmp, self.port = tmp_path, port
-        # Router and recorder with 64 kB TCP buffers, so that a stalled recorder's backlog cannot
-        # hide in the kernel (loopback buffers here grow to 32 MB: more than a test's whole stream).
+        # Router, recorder and simulator with 64 kB TCP buffers, so that a stalled recorder's backlog
+        # cannot hide in the kernel (loopback buffers here grow to 32 MB: more than a test's whole stream).
         self.buffers: list[str] = []
         if small_socket_buffers:
             cfg = tmp_path / "small-buffers.json5"
@@ -72,12 +72,26 @@ class Chain:
         assert codes == {"monitor": 0, "recorder": 0}, (codes, self.monitor.stderr(), self.recorder.stderr())
 
     def sim(self, *args: str) -> Node:
-        return Node(["sim", "--gearbox", "g1", *args, *self.connect], self.tmp).start()
+        # The small buffers for the simulator too: else its own socket (the kernel lets it grow to
+        # 4 MB) takes 3 s of its output at 8x before a put has to wait.
+        return Node(["sim", "--gearbox", "g1", *args, *self.connect, *self.buffers], self.tmp).start()
 
     def wait_monitor_done(self, total: int, timeout: float = 60) -> NodeStatus:
         assert wait_for(lambda: (s := self.last_status("monitor")) is not None and s.last_index == total - 1,
                         timeout), (self.last_status("monitor"), self.monitor.stderr())
         return self.last_status("monitor")
+
+
+def cpu_still(pid: int, seconds: float) -> bool:
+    """Whether the main thread of process ``pid`` (where a node's loop puts its messages) used no
+    CPU time over the next ``seconds`` (zenoh's own threads may)."""
+    def ticks() -> int:
+        fields = open(f"/proc/{pid}/task/{pid}/stat").read().rsplit(")", 1)[1].split()
+        return int(fields[11]) + int(fields[12])  # utime + stime
+
+    before = ticks()
+    time.sleep(seconds)  # the span observed, not a wait for something to happen
+    return ticks() == before
 
 
 def features_recorded(path) -> int:
@@ -117,7 +131,7 @@ def test_sustained_load_loses_no_sample(tmp_path):
 
 
 def test_a_consumer_that_cannot_keep_up_slows_the_chain_and_is_reported(tmp_path):
-    duration, speed, pause = 48.0, 8.0, 3.0  # 3 s at 8x: ~3 MB of samples, more than the socket buffers hold
+    duration, speed, pause = 48.0, 8.0, 4.0  # up to 4 s at 8x: ~4 MB of samples, more than the buffers hold
     total = round(duration * FS)
     with Chain(tmp_path, free_port(), small_socket_buffers=True) as chain:
         sim = chain.sim("--speed", str(speed), "--duration", str(duration))
@@ -126,14 +140,16 @@ def test_a_consumer_that_cannot_keep_up_slows_the_chain_and_is_reported(tmp_path
             sim.stderr()
         chain.recorder.signal(signal.SIGSTOP)  # the recorder stops reading: its buffers fill up
         stalled = time.monotonic()
-        # Until the chain is seen blocked behind it (no status reaches anyone: the router holds
-        # everything the recorder subscribes to), then on until `pause` has passed, never longer:
-        # under the router's 5 s wait_before_close, beyond which it would drop the recorder's link.
-        heard = lambda: chain.statuses[-1].wall_time_s  # noqa: E731
-        blocked = wait_for(lambda: time.time() - heard() > 1.0, pause - 0.5, period=0.02)
-        wait_for(lambda: time.monotonic() - stalled > pause, pause)
+        # Until the simulator is seen blocked behind it (its main thread's CPU time stands still
+        # for 0.4 s: it waits in a put), then half a second more, so that its next chunks are late; never past
+        # `pause` in all, under the router's 5 s wait_before_close (beyond it the router would drop
+        # the recorder's link instead of waiting).
+        blocked = wait_for(lambda: cpu_still(sim.pid, 0.4), pause - 0.5, period=0.0)
+        held = time.monotonic()
+        wait_for(lambda: time.monotonic() - held > 0.5 or time.monotonic() - stalled > pause, pause)
         chain.recorder.signal(signal.SIGCONT)
-        assert blocked, "the chain never waited for the stalled recorder"
+        stall = time.monotonic() - stalled
+        assert blocked, "the simulator never waited for the stalled recorder"
         assert sim.wait(120) == 0, sim.stderr()
         check_nothing_lost(chain, total)
         sim_status = chain.last_status("sim")
@@ -142,7 +158,7 @@ def test_a_consumer_that_cannot_keep_up_slows_the_chain_and_is_reported(tmp_path
     assert chunks[0][0] == 0 and not holes(chunks) and chunks[-1][0] + chunks[-1][1] == total
     late = sim_status.counters["late_chunks"]
     assert sim_status.state == "stopped" and late > 0, sim_status
-    print(f"recorder stopped {pause} s: nothing lost anywhere; the simulator reported {late} of "
+    print(f"recorder stopped {stall:.1f} s: nothing lost anywhere; the simulator reported {late} of "
           f"{sim_status.counters['chunks']} chunks late")
 
 
@@ -229,12 +245,5 @@ def test_a_recorder_stalled_past_the_routers_patience_reports_exactly_what_it_lo
     assert f"lost {missing} samples of g1 ({missing / FS:.3f} s of signal): indices {expected}..{got - 1}" in lines[0]
     assert (status.counters["gaps"], status.counters["missed_samples"]) == (1, missing), status
     assert status.faults and status.faults[-1] in lines[0]
-    # The final status is in the recording too.
-    from mcap.reader import make_reader
-
-    with open(out, "rb") as f:
-        recorded_statuses = [NodeStatus.model_validate_json(m.data) for _, ch, m in make_reader(f).iter_messages(
-            topics=["gearmon/g1/status"]) if b'"record"' in m.data]
-    assert recorded_statuses[-1].state == "stopped" and recorded_statuses[-1].counters["missed_samples"] == missing
     print(f"recorder stalled past the router's wait_before_close: {missing} samples ({missing / FS:.2f} s) lost, "
           f"reported {noticed:.2f} s after it resumed, the same hole as in the file")

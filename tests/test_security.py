@@ -189,8 +189,8 @@ def test_deploy_access_control_grants_each_role_only_its_keys(certs):
         allowed["monitor"].put(b"monitor-ok")
         record.put("gearmon/g1/tach", b"forged tach")
         allowed["record"].put(b"record-ok")
+        # No wait after the sentinels: a denied message would have come before its session's sentinel.
         assert wait_for(lambda: len(seen.items) >= 3)
-        time.sleep(0.2)
         assert sorted(seen.items) == sorted([
             ("gearmon/g1/accel", b"sim-ok"),
             ("gearmon/g1/alarm", b"monitor-ok"),
@@ -204,12 +204,15 @@ def test_deploy_access_control_lets_the_monitor_serve_state_and_nodes_show_livel
         monitor.declare_queryable("gearmon/g1/state", lambda q: q.reply(q.key_expr, b'{"ok": true}'))
         sim.declare_queryable("gearmon/g2/state", lambda q: q.reply(q.key_expr, b'{"forged": true}'))
         alive = []
-        view.liveliness().declare_subscriber("gearmon/node/**", lambda s: alive.append(str(s.key_expr)))
-        time.sleep(0.3)
+        # history: tokens declared before this subscriber reached the router are reported too.
+        view.liveliness().declare_subscriber("gearmon/node/**", lambda s: alive.append(str(s.key_expr)), history=True)
         token = sim.liveliness().declare_token("gearmon/node/sim/sim-1")
-        replies = [r.ok.payload.to_bytes() for r in view.get("gearmon/*/state", timeout=2.0) if r.ok]
-        assert replies == [b'{"ok": true}']
         assert wait_for(lambda: "gearmon/node/sim/sim-1" in alive)
+        # The token seen, the sim's queryable declared before it on the same session has reached
+        # the router too (or was refused); the monitor's answers once its declaration has.
+        replies = lambda: [r.ok.payload.to_bytes() for r in view.get("gearmon/*/state", timeout=2.0) if r.ok]  # noqa: E731
+        assert wait_for(lambda: replies() != [], 15)
+        assert replies() == [b'{"ok": true}']
         token.undeclare()
 
 
@@ -266,8 +269,8 @@ def test_access_control_denies_a_key_to_a_subject(usrpwd_router):
         monitor.put("gearmon/g1/accel", b"denied")
         monitor.put("gearmon/g1/status", b"monitor-ok")
         sim.put("gearmon/g1/accel", b"sim-ok")
+        # No wait after the sentinels: "denied" would have come before its session's "monitor-ok".
         assert wait_for(lambda: len(seen.items) >= 2)
-        time.sleep(0.2)
         assert sorted(seen.items) == [("gearmon/g1/accel", b"sim-ok"), ("gearmon/g1/status", b"monitor-ok")]
 
 
@@ -320,8 +323,8 @@ def test_deploy_router_drops_a_message_over_its_size_limit_and_keeps_the_link(ce
         accel = matched(nodes["sim"], "gearmon/g1/accel")
         accel.put(b"x" * (2 * limit))
         accel.put(b"after")
+        # No wait after "after": the oversized message, sent first on the same link, would be before it.
         assert wait_for(lambda: seen.items)
-        time.sleep(0.3)
         assert seen.items == [("gearmon/g1/accel", b"after")]
 
 

@@ -5,7 +5,6 @@ onsets, and through a real `gearmon sim` process on 127.0.0.1."""
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -81,7 +80,7 @@ def test_the_sim_process_publishes_the_samples_of_one_long_run(tmp_path):
             assert sim.wait(120) == 0, sim.stderr()
             total = round(duration * 30800)
             assert wait_for(lambda: sum(len(c[2]) for c in chunks) >= total, 10)
-            time.sleep(0.2)
+            assert wait_for(lambda: tachs and tachs[-1].block_end_index >= total, 10)  # the last tach message too
     params = GearParameters()
     signal, t, pulses = one_run(params, crack, round(onset * params.fs), total, seed=seed)
     chunks.sort(key=lambda c: c[0])

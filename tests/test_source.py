@@ -7,7 +7,6 @@ Real nodes as subprocesses on 127.0.0.1; the file is read back with the mcap ind
 from __future__ import annotations
 
 import json
-import time
 
 import jsonschema
 import zenoh
@@ -18,7 +17,7 @@ from schemas import keys
 from schemas.generate import JSON_DIR
 from schemas.messages import NodeStatus, Source
 from services.recording import metadata_base_name
-from test_reliability_harness import Node, client_config, free_port, run_gearmon, wait_for
+from test_reliability_harness import Node, Traffic, client_config, free_port, run_gearmon, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 
 SOURCE_SCHEMA = json.loads((JSON_DIR / "source.schema.json").read_text())
@@ -51,10 +50,12 @@ def test_the_recording_holds_the_configuration_of_every_simulator_and_inspect_pr
             assert wait_for(lambda: any(True for _ in session.liveliness().get("gearmon/node/record/*", timeout=1.0)),
                             30), recorder.stderr()
             # ... g2 starts after it and ends before it (as in `gearmon up`): asked when its status arrives.
+            traffic = Traffic(session)
             late = Node(["sim", "--gearbox", "g2", "--speed", "max", "--duration", "1", *connect(port)],
                         tmp_path, name="sim-g2").start()
             assert late.wait(60) == 0, late.stderr()
-            time.sleep(0.5)
+            # Everything of g2 handled by the recorder (the source's answer came before its last status).
+            assert traffic.recorder_has_all("g2"), traffic.last("record", "g2")
             assert early.stop() == 0, early.stderr()
             assert recorder.stop() == 0, recorder.stderr()
 

@@ -59,11 +59,12 @@ def test_a_saved_gearbox_that_never_returns_after_a_restart_is_reported_stale(tm
                 assert wait_for(lambda: any(s.sensor_fault for _, s in of("g1", restarted)), 30), second.stderr()
                 t_fault, fault = next((t, s) for t, s in of("g1", restarted) if s.sensor_fault)
                 # The restored stream's first status (at start, before the fault) says when it started watching.
-                t_first = of("g1", restarted)[0][0]
+                first = of("g1", restarted)[0][1]
                 assert any(f.startswith("stale: no accel for") for f in fault.faults), fault.faults
                 assert fault.counters["silences"] == 1
                 assert fault.counters["windows"] > 0  # the saved counters: the stream was restored, not new
-                time.sleep(2 * STALE_AFTER)  # the live gearbox is untouched meanwhile
+                # The live gearbox is untouched meanwhile: watched for twice --stale-after past the fault.
+                assert wait_for(lambda: any(t >= t_fault + 2 * STALE_AFTER for t, _ in of("g2", restarted)), 30)
                 # (its fault after the restart is the outage, a gap, cleared by its next full window)
                 assert clean("g2", restarted), second.stderr()
                 assert not any(f.startswith("stale") for _, s in of("g2", restarted) for f in s.faults), of("g2", restarted)
@@ -74,7 +75,9 @@ def test_a_saved_gearbox_that_never_returns_after_a_restart_is_reported_stale(tm
                 assert not any(f.startswith("stale") for _, s in of("g3", restarted) for f in s.faults), of("g3", restarted)
                 assert "g1: resumed from" in second.stderr() and "h1" not in second.stderr()
                 assert second.stop() == 0, second.stderr()
-    noticed = t_fault - t_first
+    # As the monitor published them (wall_time_s): a delivery held up on a loaded machine can bring
+    # both statuses to the observer at once, which says nothing of the monitor's timing.
+    noticed = fault.wall_time_s - first.wall_time_s
     # Not before --stale-after after the stream was restored; then within a watchdog turn (0.25 s),
     # bounded at 2.5 s for a loaded machine.
     assert STALE_AFTER - 0.3 <= noticed < 2.5, noticed

@@ -5,10 +5,14 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
+import zenoh
+
 from services.up import free_port
+from test_reliability_harness import client_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,12 +25,12 @@ def test_up_prints_an_alarm_live_and_stops_cleanly_on_ctrl_c(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120  # start-up on a loaded machine included
         line = ""
         while time.monotonic() < deadline and not line.startswith("RAISED"):
             line = proc.stdout.readline()
             assert line or proc.poll() is None, "up exited before printing an alarm"
-        assert line.startswith("RAISED"), "no alarm within a minute"
+        assert line.startswith("RAISED"), "no alarm within two minutes"
     finally:
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=60)
@@ -44,11 +48,13 @@ def test_up_prints_an_alarm_live_and_stops_cleanly_on_ctrl_c(tmp_path):
 def test_nodes_do_not_outlive_an_up_that_is_killed_outright(tmp_path):
     """Each node runs in its own session (a terminal's Ctrl-C reaches only `up`); killed with
     SIGKILL, `up` cannot stop them, so each gets SIGTERM from the kernel when `up` dies."""
+    port = free_port()
     proc = subprocess.Popen(
         [sys.executable, "-m", "services.cli", "up", "--duration", "0", "--no-view", "--no-record",
-         "--out", str(tmp_path / "out"), "--listen", f"tcp/127.0.0.1:{free_port()}"],
+         "--out", str(tmp_path / "out"), "--listen", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )
+    streaming = threading.Event()
     try:
         deadline = time.monotonic() + 60
         children: list[str] = []
@@ -56,8 +62,11 @@ def test_nodes_do_not_outlive_an_up_that_is_killed_outright(tmp_path):
             children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
             time.sleep(0.2)
         assert len(children) == 4, children
-        time.sleep(6.0)  # the simulator past its start-up, streaming (a node killed while it still waits
-        # for its router or drains to a router that died with `up` takes up to its drain timeout)
+        # The simulator past its start-up, streaming (a node killed while it still waits for its
+        # router, or drains to a router that died with `up`, takes up to its drain timeout).
+        with zenoh.open(client_config(port)) as session:
+            session.declare_subscriber("gearmon/gb1/accel", lambda sample: streaming.set())
+            assert streaming.wait(120), "the simulator never streamed"
     finally:
         proc.kill()
         proc.wait()
