@@ -6,9 +6,11 @@ samples in between never arrived), one that starts before it an overlap (a repea
 sensor restarted). Used live by the recorder (a loss is reported the moment the next chunk shows
 it) and afterwards by `gearmon inspect` on a recording.
 
-After an overlap the stream is followed from the chunk that caused it, and a chunk that continues
-where the stream ended before it is contiguous too: a repeated chunk, or one stray chunk far ahead
-(a garbage index), does not make every later good chunk look like a gap.
+A chunk that starts before the stream's end (a repeated or stale chunk) is an overlap and leaves
+the stream where it was, so that a stray chunk among good ones causes no false gap. When
+RESYNC chunks in a row follow each other below the stream's end, they are the stream now (the
+sensor restarted, or came back after one chunk with a garbage index far ahead): it is followed
+from them on, without a gap, so that a single bad index cannot hide every later loss.
 """
 
 from __future__ import annotations
@@ -31,10 +33,13 @@ class Hole:
 class IndexContinuity:
     """Follows one stream's chunks: :meth:`push` says whether each one left a hole before it."""
 
+    RESYNC = 3  # chunks in a row below the stream's end that become the stream
+
     def __init__(self, max_listed: int = 10):
         self.max_listed = max_listed
-        self.end: int | None = None  # one past the last sample of the last chunk
-        self._before: int | None = None  # where the stream ended before the last overlap or gap
+        self.end: int | None = None  # one past the last sample of the stream so far
+        self._below_end: int | None = None  # the run of chunks below it: where it ends ...
+        self._below_run = 0  # ... and how many chunks long it is
         self.chunks = 0
         self.samples = 0
         self.gaps = 0
@@ -46,14 +51,21 @@ class IndexContinuity:
         """Account for one chunk; the hole before it, if samples are missing there."""
         self.chunks += 1
         self.samples += n_samples
-        end, self.end = self.end, first_index + n_samples
-        if end is None or first_index == end or first_index == self._before:
-            self._before = None
+        end = self.end
+        if end is None or first_index == end:
+            self.end, self._below_run = first_index + n_samples, 0
             return None
-        self._before = end
         if first_index < end:
             self.overlaps += 1
+            if first_index == self._below_end:
+                self._below_run += 1
+            else:
+                self._below_run = 1
+            self._below_end = first_index + n_samples
+            if self._below_run >= self.RESYNC:
+                self.end, self._below_run = self._below_end, 0
             return None
+        self.end, self._below_run = first_index + n_samples, 0
         hole = Hole(end, first_index)
         self.gaps += 1
         self.missing_samples += hole.missing

@@ -33,6 +33,7 @@ examples:
 from __future__ import annotations
 
 import json
+import math
 import queue
 import sys
 import threading
@@ -282,6 +283,7 @@ class LossWatch:
     in ``messages_received`` only."""
 
     RECENT = 5  # losses listed in a status
+    SAY_EVERY_S = 1.0  # one stderr line per gearbox at most this often (the rest summed up)
     _KEYS_CACHED = 4096
 
     def __init__(self, node: str, say: Callable[[str], None], max_streams: int = 4096):
@@ -293,6 +295,8 @@ class LossWatch:
         self.received = 0  # messages of every key received from Zenoh
         self.changed: set[str] = set()  # gearboxes with a loss not yet in a status
         self._gearbox_of: dict[str, str | None] = {}
+        self._said_at: dict[str, float] = {}  # gearbox -> when its last line was written
+        self._unsaid: dict[str, tuple[int, int, float]] = {}  # gearbox -> gaps, samples, seconds not told yet
 
     def _gearbox(self, key: str) -> str | None:
         gearbox = self._gearbox_of.get(key, "")
@@ -306,7 +310,7 @@ class LossWatch:
             self._gearbox_of[key] = gearbox
         return gearbox
 
-    def check(self, items: Sequence[Received]) -> None:
+    def check(self, items: Sequence[Received], now: float) -> None:
         self.received += len(items)
         for key, payload, _, _ in items:
             gearbox = self._gearbox(key)
@@ -331,11 +335,31 @@ class LossWatch:
                 seconds = hole.missing / chunk.sample_rate
                 what = (f"lost {hole.missing} samples of {gearbox} ({seconds:.3f} s of signal): "
                         f"indices {hole.expected}..{hole.got - 1} never reached the recorder")
-                self.say(what)
                 recent = self.recent.setdefault(gearbox, [])
                 recent.append(what)
                 del recent[:-self.RECENT]
                 self.changed.add(gearbox)
+                self._tell(gearbox, what, hole.missing, seconds, now)
+
+    def _tell(self, gearbox: str, what: str, missing: int, seconds: float, now: float) -> None:
+        """The line at once, unless this gearbox had one less than SAY_EVERY_S ago: then it is
+        summed up in the next (:meth:`flush`), so that a stream of holes is a line a second, not
+        a line a chunk."""
+        if now >= self._said_at.get(gearbox, -math.inf) + self.SAY_EVERY_S and gearbox not in self._unsaid:
+            self._said_at[gearbox] = now
+            self.say(what)
+            return
+        gaps, samples, total_s = self._unsaid.get(gearbox, (0, 0, 0.0))
+        self._unsaid[gearbox] = (gaps + 1, samples + missing, total_s + seconds)
+
+    def flush(self, now: float) -> None:
+        """The summed-up line of each gearbox whose holes came too fast to be told one by one."""
+        for gearbox, (gaps, samples, seconds) in list(self._unsaid.items()):
+            if now >= self._said_at.get(gearbox, -math.inf) + self.SAY_EVERY_S:
+                self.say(f"lost {samples} more samples of {gearbox} ({seconds:.3f} s of signal) in {gaps} more "
+                         f"gaps; the status of {gearbox} counts them all")
+                self._said_at[gearbox] = now
+                del self._unsaid[gearbox]
 
     def status(self, gearbox: str, state: str) -> NodeStatus:
         stream = self.streams[gearbox]
@@ -417,6 +441,7 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
         """The status of each gearbox whose time has come (or that just lost samples, or all with
         ``every``), published to the other nodes."""
         now = time.monotonic()
+        losses.flush(math.inf if every else now)
         if session is None or not (every or losses.changed or now >= sweep[0]):
             return
         sweep[0] = now + min(0.1, config.status_period)
@@ -446,7 +471,7 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
             start = end + 1
             if run:
                 recorder.write_many(run, now)  # type: ignore[arg-type]
-                losses.check(run)  # type: ignore[arg-type]
+                losses.check(run, now)  # type: ignore[arg-type]
                 recorder.tick(now)
                 for received in run:
                     if received.key.endswith("/status"):  # only a status starts a query (PhaseWatch)
@@ -567,7 +592,8 @@ def run(args) -> int:
     names = ", ".join(str(p) for p in recorder.paths)
     lost = ""
     if recorder.losses is not None and any(s.gaps for s in recorder.losses.streams.values()):
-        lost = "; samples lost: " + ", ".join(
-            f"{g} {s.missing_samples} in {s.gaps} gaps" for g, s in sorted(recorder.losses.streams.items()) if s.gaps)
+        holed = [(g, s) for g, s in sorted(recorder.losses.streams.items()) if s.gaps]
+        lost = "; samples lost: " + ", ".join(f"{g} {s.missing_samples} in {s.gaps} gaps" for g, s in holed[:5]) + (
+            f" and in {len(holed) - 5} more gearboxes" if len(holed) > 5 else "")
     sys.stderr.write(f"gearmon record: {recorder.message_count} messages, {recorder.bytes_received} bytes -> {names}{lost}\n")
     return 0
