@@ -110,7 +110,7 @@ def test_a_bad_or_mismatched_file_is_one_line_naming_it_and_exit_2(preset_file, 
                                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for cmd, argv in argvs.items() for expect, f in bad.items()}
     for (cmd, expect), p in procs.items():
-        out, err = p.communicate(timeout=30)
+        out, err = p.communicate(timeout=120)  # 15 processes at once: start-up on a loaded machine
         assert p.returncode == 2, (cmd, expect, err)
         lines = err.strip().splitlines()
         assert len(lines) == 1 and "Traceback" not in err, (cmd, expect, err)
