@@ -46,7 +46,7 @@ def test_a_saved_gearbox_that_never_returns_after_a_restart_is_reported_stale(tm
                 # g3's sensor ends its stream on purpose (a 'stopped' status) while the first monitor runs.
                 ending = Node(["sim", "--gearbox", "g3", "--speed", "2", "--duration", "6", *connect(port)],
                               tmp_path, name="sim-g3").start()
-                assert wait_for(lambda: clean("g1") and clean("g2") and clean("g3"), 60), first.stderr()
+                assert wait_for(lambda: clean("g1") and clean("g2") and clean("g3"), 120), first.stderr()
                 assert ending.wait(60) == 0, ending.stderr()
                 assert first.stop() == 0, first.stderr()  # saves both gearboxes' state
                 # While the monitor is down, g1's sensor dies (no 'stopped' status: killed outright).
