@@ -283,8 +283,14 @@ def test_truncated_files_of_every_kind(tmp_path):
     npz = tmp_path / "cut.npz"
     np.savez(npz, fs=FS, a=x[:, 0])
     npz.write_bytes(npz.read_bytes()[: npz.stat().st_size // 2])
+    plain = tmp_path / "cut.csv"
+    write_csv(plain, x, ["a", "b", "c"])
+    plain.write_bytes(plain.read_bytes()[: plain.stat().st_size // 2 + 5])  # cut inside a line
+    mat = tmp_path / "cut.mat"
+    savemat(mat, {"fs": FS, "acc": x})
+    mat.write_bytes(mat.read_bytes()[: mat.stat().st_size // 2])
     for path, expected in [(gz, "truncated"), (wav, "not a readable WAV file"), (npy, "not a readable .npy"),
-                           (npz, ".npz")]:
+                           (npz, ".npz"), (plain, "fields where the file has 3"), (mat, "not a readable MATLAB file")]:
         r = gearmon("analyze", path, "--sample-rate", FS, "--window", 100)
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and str(path) in r.stderr and expected in r.stderr, (path, r.stderr)
 
