@@ -356,7 +356,8 @@ def summary_lines(analysis: Analysis) -> list[str]:
         if g.missing:
             lines.append(f"{g.gearbox}: not charted: " + "; ".join(f"{n} ({why})" for n, why in g.missing.items()))
     rate = sensor / analysis.seconds if analysis.seconds > 0 else float("inf")
-    lines.append(f"analysed {sensor:.3f} s of signal in {analysis.seconds:.3f} s ({rate:.0f}x real time)")
+    streams = f" ({len(analysis.gearboxes)} streams together)" if len(analysis.gearboxes) > 1 else ""
+    lines.append(f"analysed {sensor:.3f} s of signal{streams} in {analysis.seconds:.3f} s ({rate:.0f}x real time)")
     if analysis.truncated:
         lines.append(f"the recording is truncated ({analysis.stop_reason}); analysed what is readable")
     if analysis.invalid_ids:
