@@ -78,7 +78,6 @@ class CsvFile(MeasurementFile):
     time_column: int | None = None
     time_scale: float = 1.0
     skipped_columns: list[int] = field(default_factory=list)
-    _file: io.TextIOBase | None = None
     _raw: object = None
     _size: int = 0
 
@@ -249,7 +248,6 @@ class CsvFile(MeasurementFile):
         period = None if self.sample_rate is None else 1.0 / self.sample_rate
         last_t = None
         with self._opened() as f:
-            self._file = f
             try:
                 for _ in range(self.header_lines):
                     f.readline()
@@ -288,6 +286,4 @@ class CsvFile(MeasurementFile):
                     yield rows, (lambda row, numbers=numbers: f"line {int(numbers[row])}")
             except (EOFError, gzip.BadGzipFile, zlib.error, UnicodeDecodeError) as exc:
                 self._broken(exc, number)
-            finally:
-                self._file = None
 
