@@ -9,9 +9,10 @@ such windows out of phase I and out of the charts and the node reports a sensor 
 
 The three checks, on the samples ``x`` of one window (n samples, steps ``d = diff(x)``):
 
-- **flat line**: at least ``flat_fraction`` of the steps are exactly zero. Sensor noise and
-  vibration make equal consecutive samples rare (a float32 noise of any useful level almost never
-  repeats a value); a stuck sensor repeats one value for ever.
+- **flat line**: at least ``flat_fraction`` of the steps are exactly zero, or ``flat_run`` samples
+  in a row are equal. Sensor noise and vibration make equal consecutive samples rare (a float32
+  noise of any useful level almost never repeats a value); a stuck sensor repeats one value for
+  ever, so a window in which it dies (or comes back) part way holds one long run of it.
 - **clipping**: at least ``clip_min_steps`` zero steps at the window's largest, or at its
   smallest, value: a signal cut at its full scale stays there for consecutive samples, while a
   vibration passes through its extreme (even a periodic one, whose every peak has the same value).
@@ -29,7 +30,7 @@ and the median and its deviation on a tenth of the samples (docs/benchmarks.md, 
 >>> import numpy as np
 >>> check = SensorCheck()
 >>> sensor_faults(np.full(2800, 9.81), check)
-('flat line at 9.81 (2799 of 2799 steps zero)',)
+('flat line at 9.81 (2799 of 2799 steps zero, 2800 equal samples in a row)',)
 >>> x = np.random.default_rng(0).normal(0.0, 0.08, 2800)
 >>> sensor_faults(x, check)
 ()
@@ -51,6 +52,7 @@ class SensorCheck(BaseModel):
 
     enabled: bool = Field(True, description="Check every window for sensor faults (off: every window is charted).")
     flat_fraction: float = Field(0.5, gt=0.0, le=1.0, description="Share of zero steps that makes a flat line.")
+    flat_run: int = Field(64, ge=3, description="Equal samples in a row that make a flat line.")
     clip_min_steps: int = Field(3, ge=1, description="Zero steps at the window's extreme value that make clipping.")
     spike_factor: float = Field(100.0, gt=1.0, description="A sample this many robust standard deviations from the median is a spike.")
 
@@ -59,6 +61,14 @@ class SensorCheck(BaseModel):
 # this many remain: the robust scale of 280 samples is within a few % of that of 2 800, at a tenth
 # of the cost, and the full deviations are only looked at when the window's extremes go past it.
 _SCALE_SAMPLES = 256
+
+
+def _longest_run(same: np.ndarray) -> tuple[int, int]:
+    """The longest run of True in ``same`` (zero steps) and the index of the sample it starts at."""
+    edges = np.diff(np.concatenate(([0], same.view(np.int8), [0])))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    i = int(np.argmax(ends - starts))
+    return int(ends[i] - starts[i]), int(starts[i])
 
 
 def sensor_faults(x: np.ndarray, check: SensorCheck) -> tuple[str, ...]:
@@ -73,9 +83,12 @@ def sensor_faults(x: np.ndarray, check: SensorCheck) -> tuple[str, ...]:
     at_rail = {}
     if zero >= check.clip_min_steps and top != bottom:
         at_rail = {v: int(np.count_nonzero(same & (x[1:] == v))) for v in (top, bottom)}
-    # Stuck on one value, unless the zero steps are those of a signal cut at its rails.
-    if zero >= check.flat_fraction * (n - 1) and sum(at_rail.values()) < zero / 2:
-        return (f"flat line at {float(np.median(x[1:][same])):.6g} ({zero} of {n - 1} steps zero)",)
+    longest, value = _longest_run(same) if zero >= check.flat_run - 1 else (0, 0)
+    # Stuck on one value: one long run of it, or mostly zero steps that are not those of a signal
+    # cut at its rails.
+    if longest >= check.flat_run - 1 or (zero >= check.flat_fraction * (n - 1) and sum(at_rail.values()) < zero / 2):
+        stuck_at = x[value] if longest >= check.flat_run - 1 else float(np.median(x[1:][same]))
+        return (f"flat line at {stuck_at:.6g} ({zero} of {n - 1} steps zero, {longest + 1} equal samples in a row)",)
     faults = []
     clipped = [f"{count} zero steps at {value:.6g}" for value, count in at_rail.items() if count >= check.clip_min_steps]
     if clipped:

@@ -57,8 +57,29 @@ def test_each_dead_sensor_is_named(kind):
 
 
 def test_a_flat_line_says_its_value_and_the_checks_can_be_turned_off():
-    assert sensor_faults(np.full(WINDOW, 9.81), CHECK) == ("flat line at 9.81 (2799 of 2799 steps zero)",)
+    assert sensor_faults(np.full(WINDOW, 9.81), CHECK) == (
+        "flat line at 9.81 (2799 of 2799 steps zero, 2800 equal samples in a row)",)
     assert sensor_faults(np.full(WINDOW, 9.81), SensorCheck(enabled=False)) == ()
+
+
+@pytest.mark.parametrize("value", [0.0, 9.81, 0.05])
+@pytest.mark.parametrize("dead", [70, 500, 1300])
+def test_a_sensor_dying_or_coming_back_part_way_through_a_window_is_a_flat_line(value, dead):
+    x = healthy(WINDOW)
+    dying, back = x.copy(), x.copy()
+    dying[-dead:] = value  # stuck for the last `dead` samples of the window
+    back[:dead] = value  # stuck until `dead` samples into it
+    for y in (dying, back):
+        (fault,) = sensor_faults(y, CHECK)
+        assert fault.startswith(f"flat line at {value:.6g}") and f"{dead} equal samples in a row" in fault, fault
+
+
+def test_short_runs_of_equal_samples_are_no_flat_line():
+    x = healthy(WINDOW)
+    x[100:160] = x[100]  # 60 equal samples: under flat_run
+    assert sensor_faults(x, CHECK) == ()
+    # A quantised sensor repeats values, but not 64 times in a row while the machine runs.
+    assert sensor_faults(np.round(x / 0.01) * 0.01, CHECK) == ()
 
 
 def test_spikes_are_counted_one_by_one_and_a_gravity_offset_changes_nothing():
