@@ -16,6 +16,7 @@ from pydantic import ValidationError
 from schemas import keys
 from schemas.messages import Alarm
 from services.config import AlarmsConfig, add_config_argument, default_help, load
+from services.logs import CurrentStdout
 from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
 INBOX = 1024  # alarms waiting to be printed; a full channel holds the publisher back (blocking)
@@ -63,7 +64,7 @@ def configure(parser) -> None:
 
 def main(config: AlarmsConfig, stop: threading.Event | None = None, out=None) -> int:
     stop = stop or threading.Event()
-    out = out or sys.stdout
+    out = out or CurrentStdout()  # stdout even once Zenoh's log has moved it
     deadline = None if config.duration is None else time.monotonic() + config.duration
     seen = 0
     skipped = SkippedPayloads()

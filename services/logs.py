@@ -163,6 +163,21 @@ def _stdout_apart_from_fd_1() -> None:
                       errors=getattr(sys.stdout, "errors", None))
 
 
+class CurrentStdout(io.TextIOBase):
+    """``sys.stdout`` as it is at each write. Starting Zenoh's log gives Python's stdout a new
+    descriptor and points descriptor 1 at stderr (:func:`_stdout_apart_from_fd_1`): a reference to
+    ``sys.stdout`` taken before the session opened would write to stderr from then on."""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        return sys.stdout.write(text)
+
+    def flush(self) -> None:
+        sys.stdout.flush()
+
+
 def progress_enabled(stream=None) -> bool:
     """Progress bars only on a terminal: a log file or a pipe gets no carriage-return noise."""
     stream = sys.stderr if stream is None else stream

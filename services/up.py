@@ -30,7 +30,7 @@ from pathlib import Path
 
 from schemas import keys
 from services.config import UpConfig, add_log_level_argument, default_help
-from services.logs import unstamped
+from services.logs import CurrentStdout, unstamped
 
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -223,7 +223,7 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None, gearbo
     stop = stop or threading.Event()
     gearboxes = gearboxes or [config.gearbox]
     watched = gearboxes[0] if len(gearboxes) == 1 else "*"
-    out = out or sys.stdout
+    out = out or CurrentStdout()  # stdout even once Zenoh's log has moved it
     config.out.mkdir(parents=True, exist_ok=True)
     state_dir = config.out / "state"
     # What every node is given: the router to connect to, and the log level.
