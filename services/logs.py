@@ -118,6 +118,9 @@ def configure(level: str = DEFAULT_LEVEL) -> None:
         if not progress_enabled(sys.stderr):  # a log file or a pipe: no colour codes in Zenoh's lines
             os.environ.setdefault("NO_COLOR", "1")
         sys.stderr = StampedStream(sys.stderr, level)
+        # Now, before the node takes hold of sys.stdout: Zenoh's log, started later, goes to
+        # descriptor 1, which then is stderr's.
+        _stdout_apart_from_fd_1()
     root = logging.getLogger()
     if _configured is None:
         handler = logging.StreamHandler(sys.stderr)
@@ -138,8 +141,8 @@ def start_zenoh_log() -> None:
         return
     import zenoh
 
-    _stdout_apart_from_fd_1()
-    # Zenoh's log is written from Rust to file descriptor 1, with its own time stamps.
+    # Zenoh's log is written from Rust to file descriptor 1 (configure() gave Python's stdout a
+    # descriptor of its own), with its own time stamps.
     zenoh.init_log_from_env_or(_ZENOH_LEVEL[_configured])
     _zenoh_started = True
 
