@@ -84,7 +84,7 @@ def smallest_crack(cmp: dict, best: dict | None) -> dict | None:
     return {"crack": crack, "median_delay_s": med, "chart": chart, "design": design}
 
 
-def results(config, cases, one, many, cmp, ramp, option, checked) -> dict:
+def results(config, cases, one, many, cmp, ramp, option, checked, robust=None) -> dict:
     """Every table of the report as plain data (results.json)."""
     c0 = next(iter(cases.values()))
     b = one["baseline"]
@@ -107,7 +107,11 @@ def results(config, cases, one, many, cmp, ramp, option, checked) -> dict:
                    "arl_runs": min(config.arl_runs, config.runs), "arl_cap": config.arl_cap,
                    "beyond_runs": config.beyond_runs, "phase1_windows": config.phase1_windows,
                    "horizon_windows": config.horizon_windows, "arl0_targets": list(config.arl0_targets),
-                   "runup_runs": config.runup_runs},
+                   "runup_runs": config.runup_runs, "robustness_runs": config.robustness_runs,
+                   "robustness_learn": config.robustness_learn, "robustness_horizon": config.robustness_horizon,
+                   "design_windows": config.design_windows, "design_crack_runs": config.design_crack_runs,
+                   "arl0_runs": config.arl0_runs, "arl0_windows": config.arl0_windows,
+                   "design_draws": config.design_draws},
         "model": {"fs": c0.fs, "shaft_hz": c0.shaft_hz, "window_seconds": c0.window_seconds,
                   "clean_std": {n: float(c.windows(1)[0].std(ddof=1)) for n, c in cases.items()},
                   "register_assumed": _register()},
@@ -128,6 +132,11 @@ def results(config, cases, one, many, cmp, ramp, option, checked) -> dict:
         "runup": ramp["results"],
     }
     res["smallest_crack"] = smallest_crack(cmp, best.get(str(int(max(config.arl0_targets)))))
+    if robust is not None:
+        res["robustness"] = robust["rows"]
+        res["arl0_check"] = robust["arl0_check"]
+        res["robustness_design"] = {k: v for k, v in robust.items() if k not in ("rows", "arl0_check")}
+        res["moonshot"] = moonshot(robust)
     res["claims"] = claims(res)
     return res
 
@@ -325,9 +334,12 @@ def document(r: dict, figs: dict[str, str]) -> Report:
     b = r["beyond"]
     doc.paragraph(
         f"{b['runs']} runs; each designs on {b['phase1_windows']} healthy windows and watches "
-        f"{b['horizon_windows']} windows ({b['horizon_seconds']:.1f} s) from the onset. EWMA λ and CUSUM k tuned "
-        "to the 1 % crack's predicted shift; limits from the ARL integral equations; the tooth-sector projection "
-        "is a bank of 14 charts at ARL0 × 14. Goal: median delay ≤ 5 s at ARL0 ≥ 10 000 windows."
+        f"{b['horizon_windows']} windows ({b['horizon_seconds']:.1f} s) from the onset, on the paper's idealised "
+        "stream (the scenario `nominal` of the robustness section). EWMA λ and CUSUM k tuned to the prior "
+        "shift of 1 SD (not to the cracks scored); limits from the ARL integral equations for normal data with "
+        "known parameters; the per-tooth projections are banks of 14 charts at ARL0 × 14. The ranking below is "
+        "on the scored runs themselves, so it is descriptive; the recommendation is made in the robustness "
+        "section on design cracks never scored. Goal: median delay ≤ 5 s at ARL0 ≥ 10 000 windows."
     )
     for arl0 in cfg["arl0_targets"]:
         rows = []
@@ -344,8 +356,10 @@ def document(r: dict, figs: dict[str, str]) -> Report:
         best = r["best_detector"][str(int(arl0))]
         if best:
             doc.paragraph(
-                f"**Best at ARL0 = {arl0:g}:** {best['feature']} with {best['chart']} ({_spec_text(best['spec'])}) "
-                f"meets the goal from {best['smallest_crack']} on, median delay {best['median_delay_s']:.3g} s."
+                f"**Fastest on these runs at ARL0 = {arl0:g}** (picked on the scored runs themselves, idealised "
+                f"stream: descriptive, not a recommendation): {best['feature']} with {best['chart']} "
+                f"({_spec_text(best['spec'])}) meets the goal from {best['smallest_crack']} on, median delay "
+                f"{best['median_delay_s']:.3g} s."
             )
         else:
             doc.paragraph(f"At ARL0 = {arl0:g} no detector meets the goal at any crack level.")
@@ -389,6 +403,9 @@ def document(r: dict, figs: dict[str, str]) -> Report:
               [[n] + [e[c] for c in ("crack1", "crack2", "crack3")] for n, e in b["effect_size"].items()],
               caption="Shift of each feature's mean (largest tooth for the projection), in healthy window-to-window SDs")
 
+    if r.get("robustness"):
+        robustness_section(doc, r, figs)
+
     doc.heading("Non-stationary operation: a run-up")
     ru = r["runup"]
     doc.paragraph(ru.get("summary", ""))
@@ -405,3 +422,67 @@ def document(r: dict, figs: dict[str, str]) -> Report:
 def _spec_text(spec: dict) -> str:
     keys = {"shewhart": ("K",), "ewma": ("lam", "L"), "cusum": ("k", "h")}[spec["chart"]]
     return ", ".join(f"{k}={spec[k]:.3g}" for k in keys)
+
+
+def moonshot(robust: dict) -> dict:
+    """The goal under `realistic`: the recommended (healthy-designed) detector on the 1 % crack, median
+    delay <= 5 s, and its measured ARL0 through the monitor >= 10 000 windows."""
+    d = robust["recommended"]
+    row = next(r for r in robust["rows"] if r["detector"] == d and r["scenario"] == "realistic" and r["crack"] == 0.01)
+    check = robust["arl0_check"][d]
+    delay_ok = row["median_delay_s"] is not None and row["median_delay_s"] <= GOAL_SECONDS
+    arl_ok = check["measured_arl0"] is None or check["measured_arl0"] >= 10_000
+    best = min((r for r in robust["rows"] if r["scenario"] == "realistic" and r["crack"] == 0.01),
+               key=lambda r: (r["median_delay_s"] is None, r["median_delay_s"] or 0.0, -r["p_detect"]))
+    return {"detector": d, "scenario": "realistic", "crack": 0.01, "median_delay_s": row["median_delay_s"],
+            "p_detect": row["p_detect"], "runs": row["runs"], "measured_arl0": check["measured_arl0"],
+            "arl0_alarms": check["alarms"], "arl0_windows": check["windows"], "reached": bool(delay_ok and arl_ok),
+            "fastest_under_realistic": {k: best[k] for k in ("detector", "median_delay_s", "p_detect", "oracle")}}
+
+
+def robustness_section(doc: Report, r: dict, figs: dict[str, str]) -> None:
+    """The robustness tables, the ARL0 check and the moonshot, as report text."""
+    rd = r["robustness_design"]
+    doc.heading("Robustness: realism, honest designs, measured through the monitor")
+    doc.paragraph(
+        f"Each scenario below is a setting of the simulator (docs/model.md). Every chart is designed for that "
+        f"scenario before any crack is seen, from a healthy design set of {rd['design_windows']} windows (its own "
+        f"noise) and the prior 'detect a shift of {rd['prior_shift_sd']:g} SD': upper CUSUMs (k = 0.5, restarting "
+        "after a signal) with h from the feature's healthy distribution, corrected for the monitor's phase I of "
+        f"{rd['learn_windows']} windows (study/design.py); the crack-signature bank (the model's step signature: an "
+        "oracle, kept as a reference) with the same correction; the paper's two STD charts as the paper designed "
+        f"them. {rd['runs']} runs per scenario, each through its own ConditionMonitor (phase I learned by the "
+        f"monitor, then {rd['horizon_windows']} windows healthy, with the 1 % and with the 5 % crack, the same noise)."
+    )
+    doc.table(["scenario", "what it is"], [[k, v] for k, v in rd["scenarios"].items()])
+    rows = []
+    for row in r["robustness"]:
+        rows.append([row["detector"], row["scenario"], f"{row['crack']:.0%}", row["runs"],
+                     _q(row, "median_delay_s"), f"{_q(row, 'delay_q25_s')}–{_q(row, 'delay_q75_s')}",
+                     f"{row['p_detect']:.0%} ± {row['p_detect_se']:.0%}", row["false_alarm_rate"],
+                     row["design_false_alarm_rate"]])
+    doc.table(["detector", "scenario", "crack", "runs", "median delay (s)", "25–75 % (s)", "P(detect) ± SE",
+               "false alarms / window", "designed"], rows,
+              caption="'—': not reached within the horizon (undetected runs count as infinite delay); false alarms "
+                      "are raised alarms per window on the healthy continuation (few windows: see the ARL0 check)")
+    doc.figure(figs["robustness"], "Detection delay by scenario (median, 25–75 % range), 1 % and 5 % cracks")
+    doc.paragraph(f"**Recommended** (picked on {rd['design_crack_runs']} runs of design cracks, 1 % under `realistic`, "
+                  f"never scored): {rd['recommended']}.")
+    doc.table(["detector", "design ARL0", "measured ARL0", "alarms", "windows", "streams", "recommended"],
+              [[d, c["design_arl0"], c["measured_arl0"], c["alarms"], c["windows"], c["runs"], c["recommended"]]
+               for d, c in r["arl0_check"].items()],
+              caption="ARL0 through the ConditionMonitor on healthy `realistic` streams, each with its own phase I; "
+                      "measured = windows / raised alarms")
+    shapes = rd["designs"]["realistic"]["shapes"]
+    doc.table(["feature", "skewness", "excess kurtosis", "design values"],
+              [[f, s["skewness"], s["excess_kurtosis"], s["design_windows"]] for f, s in shapes.items()],
+              caption="Shape of the healthy features under `realistic` (design set)")
+    m = r["moonshot"]
+    doc.paragraph(
+        f"**Moonshot** (1 % crack, median delay ≤ 5 s at a measured ARL0 ≥ 10 000 windows, under `realistic`, "
+        f"designed from healthy data): {'reached' if m['reached'] else 'not reached'}. The recommended detector, "
+        f"{m['detector']}, has median delay {_q(m, 'median_delay_s')} s (detected in {m['p_detect']:.0%} of "
+        f"{m['runs']} runs within the horizon) and measured ARL0 {_q(m, 'measured_arl0')} ({m['arl0_alarms']} alarms "
+        f"in {m['arl0_windows']} windows). Fastest of all under `realistic` at 1 %: "
+        f"{m['fastest_under_realistic']['detector']}, median {_q(m['fastest_under_realistic'], 'median_delay_s')} s."
+    )

@@ -142,3 +142,29 @@ def delay_bars(out_dir: Path, name: str, labels: list[str], medians: dict[str, l
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=7, loc="lower right")
     return _save(fig, out_dir, name)
+
+
+def robustness(out_dir: Path, name: str, rows: list[dict], scenarios: tuple[str, ...], cap: float) -> str:
+    """Median delay per scenario, one line per detector, the 25-75 % range as error bars; one panel
+    per crack level. Not detected by the median: drawn at the horizon."""
+    cracks = sorted({r["crack"] for r in rows})
+    detectors = list(dict.fromkeys(r["detector"] for r in rows))
+    fig, axes = plt.subplots(1, len(cracks), figsize=(11, 4.2), sharey=True)
+    axes = np.atleast_1d(axes)
+    x = np.arange(len(scenarios))
+    for ax, crack in zip(axes, cracks):
+        for j, d in enumerate(detectors):
+            pick = {r["scenario"]: r for r in rows if r["detector"] == d and r["crack"] == crack}
+            med = np.array([cap if pick[s]["median_delay_s"] is None else pick[s]["median_delay_s"] for s in scenarios])
+            lo = np.array([cap if pick[s]["delay_q25_s"] is None else pick[s]["delay_q25_s"] for s in scenarios])
+            hi = np.array([cap if pick[s]["delay_q75_s"] is None else pick[s]["delay_q75_s"] for s in scenarios])
+            off = (j - (len(detectors) - 1) / 2) * 0.08
+            ax.errorbar(x + off, med, yerr=[med - lo, hi - med], marker="o", ms=3, lw=1, capsize=2,
+                        label=d if len(d) < 40 else d[:38] + "…")
+        ax.axhline(5.0, color="tab:red", lw=1, ls="--")
+        ax.set_xticks(x, scenarios, rotation=35, ha="right", fontsize=7)
+        ax.set_title(f"crack {crack:.0%}", fontsize=10)
+        ax.set_ylim(0, cap * 1.05)
+    axes[0].set_ylabel("detection delay (s): median, 25-75 %;\nat the top: not detected by then")
+    axes[-1].legend(fontsize=6, loc="lower right")
+    return _save(fig, out_dir, name)

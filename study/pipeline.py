@@ -35,12 +35,22 @@ class StudyConfig(BaseModel):
     arl0_targets: tuple[float, ...] = (370.0, 10000.0)
     sweep_cracks: tuple[float, ...] = (0.001, 0.002, 0.003, 0.005)
     runup_runs: int = Field(20, ge=1)
+    robustness_runs: int = Field(40, ge=2, description="runs per scenario of the robustness study")
+    robustness_learn: int = Field(300, ge=30, description="phase I windows of each robustness monitor")
+    robustness_horizon: int = Field(110, ge=10, description="windows each robustness run watches from the onset")
+    design_windows: int = Field(3000, ge=100, description="healthy windows of each scenario's design set")
+    design_crack_runs: int = Field(20, ge=2, description="runs of the design cracks the recommendation is picked on")
+    arl0_runs: int = Field(10, ge=1, description="healthy streams of the ARL0 check, each with its own phase I")
+    arl0_windows: int = Field(30000, ge=100, description="windows each ARL0 check stream watches after phase I")
+    design_draws: int = Field(100, ge=10, description="phase I draws the limits are corrected over")
     progress: bool = True
 
     @classmethod
     def quick_sizes(cls, out: Path, seed: int = 0, runs: int | None = None, **kw) -> "StudyConfig":
         return cls(out=out, seed=seed, runs=runs or 50, quick=True, arl_runs=50, arl_cap=1000,
-                   beyond_runs=20, phase1_windows=100, horizon_windows=60, runup_runs=2, **kw)
+                   beyond_runs=20, phase1_windows=100, horizon_windows=60, runup_runs=2, robustness_runs=4,
+                   robustness_learn=100, robustness_horizon=40, design_windows=400, design_crack_runs=3,
+                   arl0_runs=2, arl0_windows=2000, design_draws=30, **kw)
 
 
 class Progress:
@@ -61,13 +71,14 @@ class Progress:
 
 def main(config: StudyConfig) -> dict:
     """Run the whole study and write report.md, report.html, results.json and figures into config.out."""
-    from study import beyond, compose, detectors, monitor_check, reproduction, runup
+    from study import beyond, compose, detectors, monitor_check, reproduction, robustness, runup
     from study import report as report_writer
 
     out = Path(config.out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    stages = config.runs + 4 * min(config.arl_runs, config.runs) + config.beyond_runs + 2 * config.runup_runs
+    stages = (config.runs + 4 * min(config.arl_runs, config.runs) + config.beyond_runs + 2 * config.runup_runs
+              + 7 * config.robustness_runs + config.design_crack_runs + config.arl0_runs)
     bar = Progress(stages, config.progress)
     try:
         tick = bar.stage("simulating the four cases")
@@ -94,10 +105,16 @@ def main(config: StudyConfig) -> dict:
                                       config.horizon_windows, cases["healthy"].window_seconds, progress=tick)
         tick = bar.stage("run-up")
         ramp = runup.study(config.seed, config.runup_runs, config.noise_var, config.quick, progress=tick)
+        tick = bar.stage("robustness: scenarios x detectors")
+        robust = robustness.study(config.seed, config.robustness_runs, config.robustness_learn,
+                                  config.robustness_horizon, config.design_windows, config.design_crack_runs,
+                                  config.arl0_runs, config.arl0_windows, config.design_draws, progress=tick)
     finally:
         bar.close()
     figs = draw_figures(fig_dir, cases, one, many, cmp, ramp)
-    results = compose.results(config, cases, one, many, cmp, ramp, option, checked)
+    figs["robustness"] = figures.robustness(fig_dir, "robustness_delay.png", robust["rows"], robustness.SCENARIOS,
+                                            config.robustness_horizon * cases["healthy"].window_seconds)
+    results = compose.results(config, cases, one, many, cmp, ramp, option, checked, robust)
     doc = compose.document(results, {k: f"figures/{v}" for k, v in figs.items()})
     report_writer.write(doc, results, out)
     presets = detectors.study_presets(cmp, option, checked, config.phase1_windows, max(config.arl0_targets))

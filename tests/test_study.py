@@ -35,7 +35,7 @@ def test_quick_run_writes_the_report_with_every_figure(quick):
     for name in figures:
         assert f"figures/{name}" in md and f"figures/{name}" in html
         assert (out / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    for heading in ("Table 3", "Table 4", "claims hold", "Beyond the paper", "run-up"):
+    for heading in ("Table 3", "Table 4", "claims hold", "Beyond the paper", "run-up", "Robustness", "Moonshot"):
         assert heading in md and heading in html
 
 
@@ -88,7 +88,9 @@ def test_the_numbers_are_consistent_with_the_model_and_the_charts(quick):
 
 def small(out):
     return StudyConfig(out=out, seed=7, runs=2, quick=True, arl_runs=2, arl_cap=60, beyond_runs=2,
-                       phase1_windows=30, horizon_windows=10, runup_runs=1, progress=False)
+                       phase1_windows=30, horizon_windows=10, runup_runs=1, robustness_runs=2, robustness_learn=30,
+                       robustness_horizon=10, design_windows=100, design_crack_runs=2, arl0_runs=1, arl0_windows=100,
+                       design_draws=10, progress=False)
 
 
 def test_same_seed_same_report(tmp_path):
@@ -127,3 +129,33 @@ def test_the_study_writes_its_detectors_as_presets_the_monitor_loads(quick):
     if r["monitor_option"] is not None and r["monitor_option"]["detector"] == "crack_signature/shewhart/10000":
         assert cs.monitor_config().model_dump(mode="json") == r["monitor_option"]["monitor_config"]
         assert cs.measured["monitor_check"]["runs"] == r["monitor_option"]["check"]["runs"]
+
+
+def test_robustness_rows_cover_every_detector_scenario_and_crack(quick):
+    from study.robustness import DETECTORS, ORACLE, SCENARIOS
+
+    out, _ = quick
+    r = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    rows = r["robustness"]
+    keys = {"detector", "scenario", "runs", "median_delay_s", "p_detect", "false_alarm_rate", "design_false_alarm_rate"}
+    assert {(x["detector"], x["scenario"], x["crack"]) for x in rows} == {
+        (d, s, c) for d in DETECTORS for s in SCENARIOS for c in (0.01, 0.05)}
+    for x in rows:
+        assert keys <= set(x) and x["runs"] == r["config"]["robustness_runs"]
+        assert 0.0 <= x["p_detect"] <= 1.0 and x["false_alarm_rate"] >= 0.0 and 0 < x["design_false_alarm_rate"] < 1
+        assert x["median_delay_s"] is None or x["median_delay_s"] > 0
+        assert x["oracle"] == (x["detector"] == ORACLE)
+    # The paper's X-bar (K = 3) is designed for ARL0 370.4; the healthy-designed charts for 10 000 or
+    # what their healthy distribution allows.
+    xbar = next(x for x in rows if x["detector"].startswith("std / X-bar"))
+    assert xbar["design_false_alarm_rate"] == pytest.approx(1 / 370.4, rel=1e-3)
+    # Nominal: the 5 % crack is found by FM4 within the horizon in every run (effect >> 1 SD).
+    fm4 = next(x for x in rows if x["detector"].startswith("fm4") and x["scenario"] == "nominal" and x["crack"] == 0.05)
+    assert fm4["p_detect"] == 1.0
+    check = r["arl0_check"]
+    assert sum(c["recommended"] for c in check.values()) == 1 and ORACLE in check
+    for c in check.values():
+        assert {"design_arl0", "measured_arl0", "windows", "alarms"} <= set(c)
+        assert c["windows"] == r["config"]["arl0_runs"] * r["config"]["arl0_windows"]
+    m = r["moonshot"]
+    assert m["scenario"] == "realistic" and m["crack"] == 0.01 and isinstance(m["reached"], bool)
