@@ -12,10 +12,9 @@ crack, moved to each tooth: a matched filter, see diagnostics.signature) are vec
 pinion tooth: each is charted by a bank of one chart per tooth, each designed for ARL0 x teeth so that the bank's false-alarm rate is at most the
 target's (a union bound; the bank signals when any tooth's chart does).
 
-The EWMA's lambda and the CUSUM's k are set by a stated prior, not by the cracks scored here: detect
-a shift of PRIOR_SHIFT = 1 healthy window-to-window SD (CUSUM k = 0.5; the EWMA lambda with the
-shortest ARL at that shift); the limits come from healthy data (normal theory, known parameters:
-study.robustness measures what that costs on a real machine).
+The EWMA's lambda and the CUSUM's k are tuned to the 1 % crack's shift as the model predicts it
+(the smallest fault one wants to see, in units of the healthy window-to-window SD); the limits come
+from healthy data only.
 """
 
 from __future__ import annotations
@@ -35,7 +34,6 @@ GEAR_FEATURES = ("fm0", "fm4", "na4", "residual_variance", "energy_ratio", "side
 VECTOR_FEATURES = ("tooth_sector", "crack_signature")
 ALL_FEATURES = SCALAR_FEATURES + GEAR_FEATURES + VECTOR_FEATURES
 EWMA_LAMBDAS = (0.02, 0.05, 0.1, 0.2, 0.4)
-PRIOR_SHIFT = 1.0  # the shift (in healthy SDs) every chart is tuned to
 
 
 @dataclass(frozen=True)
@@ -225,7 +223,7 @@ def compare(
         for name in ALL_FEATURES:
             k = phase1[name].shape[2]
             for chart in ("shewhart", "ewma", "cusum"):
-                spec = design_spec(chart, component_arl0(arl0, k), PRIOR_SHIFT)
+                spec = design_spec(chart, component_arl0(arl0, k), effect[name]["crack1"])
                 det = Detector(name, chart, arl0, spec)
                 entry = {"feature": name, "chart": chart, "arl0": arl0, "components": k,
                          "spec": spec.model_dump(), "cases": {}}
@@ -244,7 +242,7 @@ def compare(
 def crack_sweep(wf: WindowFeatures, refs: list[Reference], mu0: np.ndarray, sigma: np.ndarray, seed: int,
                 noise_var: float, horizon: int, arl0: float, cracks: tuple[float, ...],
                 window_seconds: float) -> dict:
-    """The crack-signature bank on smaller cracks, the charts tuned to the prior shift as everywhere.
+    """The crack-signature bank on smaller cracks: each chart tuned to the crack size it looks for.
 
     Each run keeps its phase-I design (reference TSA, centre lines, sigmas) from `compare`.
     """
@@ -264,7 +262,7 @@ def crack_sweep(wf: WindowFeatures, refs: list[Reference], mu0: np.ndarray, sigm
         effect = float(np.max(((values - mu0[:, None, :]) / sigma[:, None, :]).mean(axis=(0, 1))))
         entry = {"crack": crack, "effect_size": effect, "charts": {}}
         for chart in ("shewhart", "ewma", "cusum"):
-            spec = design_spec(chart, component_arl0(arl0, values.shape[2]), PRIOR_SHIFT)
+            spec = design_spec(chart, component_arl0(arl0, values.shape[2]), effect)
             det = Detector("crack_signature", chart, arl0, spec)
             first = [det.first_signal(mu0[r], sigma[r], values[r]) for r in range(runs)]
             entry["charts"][chart] = {"spec": spec.model_dump(), **delay_summary(first, horizon, window_seconds)}

@@ -335,11 +335,12 @@ def document(r: dict, figs: dict[str, str]) -> Report:
     doc.paragraph(
         f"{b['runs']} runs; each designs on {b['phase1_windows']} healthy windows and watches "
         f"{b['horizon_windows']} windows ({b['horizon_seconds']:.1f} s) from the onset, on the paper's idealised "
-        "stream (the scenario `nominal` of the robustness section). EWMA λ and CUSUM k tuned to the prior "
-        "shift of 1 SD (not to the cracks scored); limits from the ARL integral equations for normal data with "
-        "known parameters; the per-tooth projections are banks of 14 charts at ARL0 × 14. The ranking below is "
-        "on the scored runs themselves, so it is descriptive; the recommendation is made in the robustness "
-        "section on design cracks never scored. Goal: median delay ≤ 5 s at ARL0 ≥ 10 000 windows."
+        "stream (the scenario `nominal` of the robustness section). EWMA λ and CUSUM k tuned to the 1 % crack's "
+        "predicted shift, i.e. to the crack being scored, and limits from the ARL integral equations for normal "
+        "data with known parameters: an optimistic, idealised comparison, kept as a reference. The per-tooth "
+        "projections are banks of 14 charts at ARL0 × 14. The ranking below is on the scored runs themselves, so "
+        "it is descriptive; the honest designs and the recommendation are in the robustness section. Goal: "
+        "median delay ≤ 5 s at ARL0 ≥ 10 000 windows."
     )
     for arl0 in cfg["arl0_targets"]:
         rows = []

@@ -23,9 +23,8 @@ CRACK_SIGNATURE_TEXT = (
     "model's TSA change per unit crack fraction at that speed."
 )
 FM4_TEXT = (
-    "FM4 (kurtosis of the difference signal, needs the tach) with a CUSUM, k = 0.5 from the prior 'detect a "
-    "shift of 1 SD', h for ARL0 {arl0:g} windows by normal theory with known parameters (FM4 is skewed: the "
-    "study's robustness section measures what that costs). Needs no model. Phase I: {learn} healthy windows."
+    "FM4 (kurtosis of the difference signal, needs the tach) with a one-sided CUSUM, k = shift / 2 for the "
+    "1 % crack, h for ARL0 {arl0:g} windows. Needs no model. Phase I: {learn} healthy windows."
 )
 
 
