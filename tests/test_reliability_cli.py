@@ -147,6 +147,7 @@ def cases(tmp: Path, busy: int) -> list[tuple[list[str], str, int]]:
     return out
 
 
+@pytest.mark.slow
 def test_bad_arguments_give_one_clear_line_and_leave_nothing(tmp_path, busy_port):
     inputs = tmp_path / "inputs"
     inputs.mkdir()
