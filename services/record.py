@@ -248,9 +248,17 @@ class PhaseWatch:
     its baseline is learned) and when a source (a simulator) starts, so that the monitor's state or
     the source's configuration is asked for and stored at that moment too."""
 
-    def __init__(self):
+    # At most this many queries a second: forged statuses that flip their state at every message
+    # (seen in fuzzing) had the recorder query the monitors thousands of times a minute, which held
+    # up the whole chain. What is skipped is asked when the file ends anyway.
+    QUERIES_PER_S = 20
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic):
         self._phases: dict[str, str] = {}
         self._sources: dict[str, str] = {}  # gearbox -> node id of its source
+        self._clock = clock
+        self._recent: list[float] = []  # when the queries of the last second were asked
+        self.skipped = 0
 
     def queries(self, item: Received) -> list[str]:
         """The keys to ask because of ``item``: gearmon/<gearbox>/state of a monitor that just
@@ -265,11 +273,20 @@ class PhaseWatch:
             return []
         if role == "monitor" and self._phases.get(gearbox) != state:
             self._phases[gearbox] = state
-            return [keys.state(gearbox)]
+            return self._allowed(keys.state(gearbox))
         if role in SOURCE_ROLES and self._sources.get(gearbox) != node:
             self._sources[gearbox] = node
-            return [keys.source(gearbox)]
+            return self._allowed(keys.source(gearbox))
         return []
+
+    def _allowed(self, key: str) -> list[str]:
+        now = self._clock()
+        self._recent = [t for t in self._recent if now - t < 1.0]
+        if len(self._recent) >= self.QUERIES_PER_S:
+            self.skipped += 1
+            return []
+        self._recent.append(now)
+        return [key]
 
 
 class LossWatch:

@@ -346,3 +346,23 @@ def test_a_damaged_chunk_is_caught_by_its_crc(tmp_path):
     per_chunk = 10 + 1  # 10 accel chunks and one alarm per flush
     assert got == payloads[: 2 * per_chunk]
     assert reader.truncated and "crc" in reader.stop_reason.lower()
+
+
+def test_phase_watch_asks_at_most_its_budget_a_second_whatever_the_statuses_say():
+    """Forged statuses that flip a monitor's state at every message: 20 queries a second at most,
+    not one per message (a fuzzed stream had the recorder query thousands of times a minute)."""
+    from schemas.messages import NodeStatus
+    from services.record import PhaseWatch
+
+    clock = [0.0]
+    watch = PhaseWatch(clock=lambda: clock[0])
+
+    def flip(i: int) -> Received:
+        payload = NodeStatus(gearbox=f"g{i % 7}", node="monitor-1", role="monitor",
+                             state=("learning", "monitoring")[i % 2], wall_time_s=0.0)
+        return Received(keys.status(f"g{i % 7}"), payload.model_dump_json().encode(), "", 0)
+
+    asked = sum(len(watch.queries(flip(i))) for i in range(1000))
+    assert asked == PhaseWatch.QUERIES_PER_S and watch.skipped == 1000 - asked
+    clock[0] = 1.5  # a second later, the budget is back
+    assert sum(len(watch.queries(flip(i))) for i in range(1000, 1100)) == PhaseWatch.QUERIES_PER_S
