@@ -20,7 +20,7 @@ SLOW_MODULES = {
     "test_fuzz_live", "test_gearbox_ids", "test_ingest", "test_monitor_state_dir", "test_recover_resync",
     "test_reliability_bad_input", "test_reliability_loss", "test_reliability_soak", "test_security",
     "test_sim_samples", "test_source", "test_stale_after_restart", "test_stream", "test_stream_scaleout",
-    "test_stream_up", "test_view_live",
+    "test_stream_up", "test_study", "test_view_live",
 }
 
 

@@ -205,6 +205,7 @@ def test_a_node_waiting_for_its_router_says_so_again_and_again(tmp_path):
     assert code == 130 and not stray
 
 
+@pytest.mark.slow
 def test_a_reader_that_goes_away_ends_no_command_in_a_traceback(tmp_path):
     """`gearmon params | head -1`: stdout's reader closes early; every command's help, and the
     commands that print much, stop quietly (exit 141, as if killed by SIGPIPE, or 0 if all was written)."""
