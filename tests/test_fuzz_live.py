@@ -287,6 +287,9 @@ def run(tmp_path, fuzz: bool) -> dict:
                 assert traffic.viewer_has_all(GOOD, timeout=240), traffic.last("view", GOOD)
                 monitor_status = traffic.last("monitor", GOOD)
                 assert wait_for(lambda: len(good_alarms) == monitor_status.counters["alarms"], 30)
+                # The recorder's status of the good gearbox (one a second) once it has the last sample.
+                assert wait_for(lambda: (r := traffic.last("record", GOOD)) is not None and r.last_index == total - 1,
+                                60), traffic.last("record", GOOD)
                 record_status = traffic.last("record", GOOD)
                 dead = {n.name: n.stderr()[-2000:] for n in nodes if not n.alive()}
                 assert not dead, dead
