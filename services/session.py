@@ -268,15 +268,38 @@ def add_session_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def stop_event_on_signals() -> "threading.Event":
+# A node asked to stop that has not stopped within this many seconds exits at once: a stop that
+# stalls (a session closing towards a router that died with `up`, a loaded machine) must not leave
+# it running. `up` and `docker stop` give a node 10 s before SIGKILL; this bound holds without them.
+STOP_GRACE_S = 15.0
+
+
+def stop_event_on_signals(grace: float | None = STOP_GRACE_S) -> "threading.Event":
     """An Event set by SIGINT or SIGTERM, so a node's loop ends and its session closes cleanly.
 
     Call from the main thread (the CLI shell); node ``main`` functions take the event as ``stop``.
+    A second signal, or ``grace`` seconds after the first with the node still running, ends the
+    process at once (exit 128 + the signal), saying so on stderr; ``grace=None`` waits for ever
+    (`up`, which stops its nodes itself).
     """
     stop = threading.Event()
 
+    def _exit_now(signum: int, why: str) -> None:
+        try:
+            sys.stderr.write(f"{why}: exiting now\n")
+            sys.stderr.flush()
+        except (OSError, ValueError):  # a closed or broken stderr must not keep it alive
+            pass
+        os._exit(128 + signum)
+
     def _handler(signum, frame):  # noqa: ARG001 - signal API
+        if stop.is_set():
+            _exit_now(signum, f"signal {signum} again while stopping")
         stop.set()
+        if grace is not None:
+            timer = threading.Timer(grace, _exit_now, (signum, f"not stopped {grace:g} s after signal {signum}"))
+            timer.daemon = True
+            timer.start()
 
     signal.signal(signal.SIGINT, _handler)
     signal.signal(signal.SIGTERM, _handler)

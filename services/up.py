@@ -361,7 +361,7 @@ def run(args) -> int:
     except OSError as exc:
         sys.stderr.write(f"gearmon up: error: cannot write to --out {config.out}: {exc.strerror or exc}\n")
         return 1
-    return main(config, stop_event_on_signals(), gearboxes=gearboxes)
+    return main(config, stop_event_on_signals(grace=None), gearboxes=gearboxes)
 
 
 def file_gearboxes(config: UpConfig) -> list[str]:

@@ -25,6 +25,7 @@ def test_short_soak(tmp_path):
          "--period", "2", "--json", str(out), "--workdir", str(tmp_path / "work")],
         capture_output=True, text=True, timeout=180,
     )
+    assert out.exists(), f"soak.py wrote no summary (exit {result.returncode}): {result.stderr[-3000:]}"
     summary = json.loads(out.read_text())
     assert summary["died"] == [], result.stdout[-2000:]
     assert set(summary["exit_codes"].values()) == {0}, summary["exit_codes"]
