@@ -258,12 +258,18 @@ class RerunView:
         handler = self._HANDLERS.get(topic)
         if handler is None:
             return
+        fresh = gearbox not in self._gearboxes
         try:
             keys.check_gearbox_id(gearbox)
-            handler(self, self._gearbox(gearbox), payload)
+            g = self._gearboxes.get(gearbox) or self._register(gearbox)
+            handler(self, g, payload)
         except (ValidationError, ValueError, KeyError, TypeError) as exc:
+            if fresh:  # a gearbox is one whose message was accepted: junk ids add no tab, no layout
+                self._gearboxes.pop(gearbox, None)
             self._reject(topic, exc)
             return
+        if fresh:
+            self._announce(g)
         self.logged[topic] = self.logged.get(topic, 0) + 1
 
     def _reject(self, what: str, exc: Exception | None = None) -> None:
@@ -271,13 +277,20 @@ class RerunView:
         if exc is not None:
             self.last_rejection[what] = f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
 
+    def _register(self, gearbox: str) -> _Gearbox:
+        g = self._gearboxes[gearbox] = _Gearbox(GearboxPaths(gearbox), EnvelopeDecimator(self.config.envelope))
+        return g
+
+    def _announce(self, g: _Gearbox) -> None:
+        """Its styles and a layout with its tab: once, when its first message was accepted."""
+        self._log_styles(g)
+        self._send_layout()
+
     def _gearbox(self, gearbox: str) -> _Gearbox:
         g = self._gearboxes.get(gearbox)
         if g is None:
-            g = _Gearbox(GearboxPaths(gearbox), EnvelopeDecimator(self.config.envelope))
-            self._gearboxes[gearbox] = g
-            self._log_styles(g)
-            self._send_layout()
+            g = self._register(gearbox)
+            self._announce(g)
         return g
 
     # ----------------------------------------------------------------- layout

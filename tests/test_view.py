@@ -513,3 +513,27 @@ def test_the_fleet_tab_comes_first(synthetic_rrd):
     _, rows, *_ = synthetic_rrd
     latest = rows[FLEET_OVERVIEW][-1]["TextDocument:text"]
     assert "| gb1 | **ALARM** ewma" in latest, latest
+
+
+def test_junk_gearbox_ids_add_no_tab_and_no_layout(tmp_path):
+    """Only a gearbox whose message was accepted gets a tab: 200 ids whose payloads are all refused
+    leave the layout, and the layouts written to the file, as a clean run's."""
+    def run(path, junk):
+        config = ViewConfig(sink="none", save=path)
+        rec = new_recording()
+        sinks = Sinks(rec, config)
+        view = RerunView(rec, config)
+        view.handle("gearmon/gb1/accel", accel_chunk.encode(0, FS, 0.0, _signal(3080)))
+        for i in range(junk):
+            view.handle(f"gearmon/junk-{i}/feature", b"{not json")
+            view.handle(f"gearmon/junk-{i}/accel", b"GMAC short")
+        view.finish()
+        sinks.close()
+        return view
+
+    from rerun.chunk import RrdReader
+
+    clean, dirty = run(tmp_path / "clean.rrd", 0), run(tmp_path / "dirty.rrd", 200)
+    assert list(dirty.layout()) == list(clean.layout()) == ["gb1"]
+    assert dirty.rejected == {"feature": 200, "accel": 200}
+    assert len(RrdReader(str(tmp_path / "dirty.rrd")).blueprints()) == len(RrdReader(str(tmp_path / "clean.rrd")).blueprints())
