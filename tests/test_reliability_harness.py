@@ -247,7 +247,9 @@ class Node:
         return code
 
     def __enter__(self) -> "Node":
-        return self.start()
+        # A node already started (``with Node(...).start():``) is not started a second time: the
+        # first process would be left running, its handle overwritten.
+        return self if self.proc is not None else self.start()
 
     def __exit__(self, *exc) -> None:
         self.stop()
