@@ -51,8 +51,10 @@ def test_a_bad_baseline_file_is_one_line_and_exit_2_before_any_connection(tmp_pa
 
 
 def test_a_baseline_that_is_a_directory_or_missing_is_one_line(tmp_path):
-    one_line(run_gearmon(["monitor", "--baseline", str(tmp_path), *nowhere()], tmp_path), "Is a directory")
-    one_line(run_gearmon(["monitor", "--baseline", str(tmp_path / "no.json"), *nowhere()], tmp_path), "no.json")
+    line = one_line(run_gearmon(["monitor", "--baseline", str(tmp_path), *nowhere()], tmp_path))
+    assert "Is a directory" in line, line
+    line = one_line(run_gearmon(["monitor", "--baseline", str(tmp_path / "no.json"), *nowhere()], tmp_path))
+    assert "no.json" in line, line
 
 
 def test_a_state_dir_that_is_a_file_or_under_one_is_one_line_and_exit_2(tmp_path):
@@ -72,7 +74,8 @@ def test_a_read_only_state_dir_is_one_line_and_exit_2(tmp_path):
         pytest.skip("needs root and util-linux unshare to mount a small tmpfs")
     result = subprocess.run([*on_tmpfs(disk, "ro"), *GEARMON, "monitor", "--state-dir", str(disk), *nowhere()],
                             capture_output=True, text=True, timeout=60)
-    one_line(result, str(disk), "Read-only file system")
+    line = one_line(result)
+    assert str(disk) in line and "Read-only file system" in line, line
 
 
 def test_a_state_disk_full_mid_run_is_reported_and_monitoring_and_alarms_go_on(tmp_path):
