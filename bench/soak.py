@@ -125,7 +125,7 @@ class Statuses:
         with self._lock:
             sims = list(self.latest.get((gearbox, "sim"), []))
             mons = list(self.latest.get((gearbox, "monitor"), []))
-        if len(sims) < 2 or not mons or None in (sims[0]["last_index"], sims[1]["last_index"], mons[-1]["last_index"]):
+        if len(sims) < 2 or not mons or None in (sims[0].get("last_index"), sims[1].get("last_index"), mons[-1].get("last_index")):
             return None
         (a, b), m = sims, mons[-1]
         dt = b["wall_time_s"] - a["wall_time_s"]
