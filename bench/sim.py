@@ -1,5 +1,5 @@
 """The simulator's work per published chunk, without Zenoh: one model call per chunk (as it was)
-against 0.2 s model blocks sliced into chunks (services.sim.ChunkFeed), side by side.
+against 0.2 s model blocks sliced into chunks (services.nodes.sim.ChunkFeed), side by side.
 
     .venv/bin/python bench/sim.py                  # 5 rounds of 20 s of signal each way
     .venv/bin/python bench/sim.py --rounds 9 --seconds 10
@@ -20,7 +20,7 @@ from gearmodel.parameters import GearParameters
 from schemas import accel_chunk
 from schemas.geometry import PAPER_SAMPLE_RATE
 from schemas.messages import Tach
-from services.sim import ChunkFeed, model_block
+from services.nodes.sim import ChunkFeed, model_block
 
 CHUNK = 308
 

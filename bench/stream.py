@@ -46,7 +46,7 @@ sys.path.insert(0, str(ROOT))
 
 from schemas import accel_chunk, keys  # noqa: E402
 from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_WINDOW  # noqa: E402
-from services.up import NodeProcess, free_port, wait_for_port  # noqa: E402
+from services.nodes.up import NodeProcess, free_port, wait_for_port  # noqa: E402
 
 FS = PAPER_SAMPLE_RATE
 CHUNK = 308
@@ -96,7 +96,7 @@ def role_source(args) -> int:
     """Publish chunks of S streams, as fast as BLOCK allows (--pace 0) or at --pace x real time."""
     import zenoh
 
-    from services.session import drain, open_session, zenoh_config
+    from services.nodes.session import drain, open_session, zenoh_config
 
     rng = np.random.default_rng(args.seed)
     learn = args.learn_windows
@@ -149,7 +149,7 @@ def role_sink(args) -> int:
     """Count the accel chunks and do nothing else; report the rate."""
     import zenoh
 
-    from services.session import open_session, zenoh_config
+    from services.nodes.session import open_session, zenoh_config
 
     expected = args.expected
     count = 0
@@ -219,7 +219,7 @@ class Tally:
     """Counts features (one per window) and alarms as they reach this process."""
 
     def __init__(self, endpoint: str):
-        from services.session import zenoh_config
+        from services.nodes.session import zenoh_config
         import zenoh
 
         self.features = 0
@@ -264,7 +264,7 @@ class Tally:
 
 
 def wait_alive(endpoint: str, pattern: str, timeout: float = 30.0) -> None:
-    from services.session import open_session, zenoh_config
+    from services.nodes.session import open_session, zenoh_config
 
     deadline = time.monotonic() + timeout
     with open_session(zenoh_config(connect=[endpoint])) as session:
@@ -386,7 +386,7 @@ def trial_raw_latency(streams: int, seconds: float) -> list[float]:
 
     import zenoh
 
-    from services.session import zenoh_config
+    from services.nodes.session import zenoh_config
 
     chunks = int(seconds * FS / CHUNK)
     arrivals: list[tuple[int, float]] = []

@@ -26,7 +26,7 @@ Direction = Literal["above", "below"]
 Transition = Literal["raised", "cleared"]
 Severity = Literal["warning", "alarm"]
 # Nodes that produce a gearbox's data: the simulator, `gearmon ingest` (a measurement file), and a
-# live acquisition publishing through services.sensor.SensorPublisher.
+# live acquisition publishing through services.nodes.sensor.SensorPublisher.
 SourceRole = Literal["sim", "ingest", "sensor"]
 SOURCE_ROLES = ("sim", "ingest", "sensor")
 
@@ -233,7 +233,7 @@ class Source(Message):
     node: str = Field(..., description="Node id of the source, e.g. 'sim-3f2a'.")
     role: SourceRole = Field(
         ..., description="What the source is; 'sim': gearmon sim (gearmodel.gearbox.Gearbox); 'ingest': gearmon "
-        "ingest publishing a measurement file; 'sensor': a live acquisition (services.sensor.SensorPublisher).")
+        "ingest publishing a measurement file; 'sensor': a live acquisition (services.nodes.sensor.SensorPublisher).")
     gearmon_version: str = Field(..., description="Version of the gearmon package that produced the data.")
     sample_rate: float = Field(..., gt=0, description="Samples per second (Hz) of the accel stream.")
     chunk: int = Field(..., ge=1, description="Samples per published accel chunk (at most).")

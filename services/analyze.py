@@ -402,7 +402,7 @@ def configure(parser) -> None:
 def monitor_node(args):
     """The monitor settings of the flags (features, charts, learn, detector, geometry) as the
     monitor node takes them, or a UsageError."""
-    from services.cli import UsageError
+    from services.errors import UsageError
     from services.config import MonitorNodeConfig
 
     try:
@@ -424,7 +424,7 @@ def monitor_config_for(node, baseline, sample_rate: float | None, where: str):
     """The MonitorConfig of ``node`` at ``sample_rate`` with the geometry ``baseline`` was learned
     with as the base; a baseline of another geometry than the flags say is a UsageError."""
     from diagnostics.errors import GeometryError
-    from services.cli import UsageError
+    from services.errors import UsageError
 
     try:
         config = node.monitor_config(sample_rate=sample_rate, base=None if baseline is None else baseline.geometry)
@@ -438,7 +438,7 @@ def monitor_config_for(node, baseline, sample_rate: float | None, where: str):
 
 
 def load_baseline(path: Path, flag: str = "--baseline"):
-    from services.cli import UsageError
+    from services.errors import UsageError
     from services.config import read_baseline
 
     try:
@@ -478,7 +478,7 @@ def save_baselines(baselines: list[tuple[str, object]], path: Path) -> list[Path
     into it once every one exists."""
     import os
 
-    from services.cli import UsageError
+    from services.errors import UsageError
 
     if not baselines:
         raise UsageError(f"--save-baseline {path}: no stream to learn a baseline from")
@@ -506,7 +506,7 @@ def save_baselines(baselines: list[tuple[str, object]], path: Path) -> list[Path
 
 def learned_baselines(analysis: Analysis, name_of, path: Path) -> list[tuple[str, object]]:
     """(name, learned Baseline) of every stream; a stream that did not finish phase I is a UsageError."""
-    from services.cli import UsageError
+    from services.errors import UsageError
 
     for g in analysis.gearboxes.values():
         if g.baseline is None:
@@ -516,7 +516,7 @@ def learned_baselines(analysis: Analysis, name_of, path: Path) -> list[tuple[str
 
 
 def run(args) -> int:
-    from services.cli import UsageError
+    from services.errors import UsageError
     from services.measurements import MeasurementError, format_of
 
     recording = format_of(args.file) == ("mcapfile", "McapFile")

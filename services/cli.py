@@ -11,26 +11,28 @@ import argparse
 import importlib
 import sys
 
+from services.errors import UsageError
+
 # name -> (module, one-line summary). The order is the order `gearmon --help` lists them in.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "up": ("services.up", "all-in-one: router, simulator with a developing crack, monitor, recorder, viewer"),
-    "params": ("services.commands.params", "the model's parameters with value, unit and register status"),
-    "modes": ("services.commands.modes", "natural frequencies of the mean-stiffness gear system"),
-    "simulate": ("services.commands.simulate", "simulate the gearbox and write the signals to an .npz file"),
-    "arl": ("services.commands.arl", "average run length of a control chart (or the limit for a target ARL0)"),
-    "chart": ("services.commands.chart", "run a control chart over numbers read from stdin"),
-    "study": ("services.study", "reproduce the paper end to end and write a report"),
-    "signature": ("services.signature", "write the crack-signature detector preset from the model"),
-    "router": ("services.router", "run a Zenoh router in-process"),
-    "sim": ("services.sim", "publish simulated gearbox acceleration over Zenoh"),
-    "ingest": ("services.ingest", "publish a measurement file (CSV, WAV, npy/npz, mat) as live sensors over Zenoh"),
+    "up": ("services.nodes.up", "all-in-one: router, simulator with a developing crack, monitor, recorder, viewer"),
+    "params": ("services.tools.params", "the model's parameters with value, unit and register status"),
+    "modes": ("services.tools.modes", "natural frequencies of the mean-stiffness gear system"),
+    "simulate": ("services.tools.simulate", "simulate the gearbox and write the signals to an .npz file"),
+    "arl": ("services.tools.arl", "average run length of a control chart (or the limit for a target ARL0)"),
+    "chart": ("services.tools.chart", "run a control chart over numbers read from stdin"),
+    "study": ("services.tools.study", "reproduce the paper end to end and write a report"),
+    "signature": ("services.tools.signature", "write the crack-signature detector preset from the model"),
+    "router": ("services.nodes.router", "run a Zenoh router in-process"),
+    "sim": ("services.nodes.sim", "publish simulated gearbox acceleration over Zenoh"),
+    "ingest": ("services.nodes.ingest", "publish a measurement file (CSV, WAV, npy/npz, mat) as live sensors over Zenoh"),
     "monitor": ("services.monitor", "window the stream, update control charts, publish alarms"),
-    "alarms": ("services.alarms", "print alarms as JSON lines (reference subscriber)"),
+    "alarms": ("services.nodes.alarms", "print alarms as JSON lines (reference subscriber)"),
     "record": ("services.record", "record Zenoh traffic to an MCAP file"),
     "recover": ("services.recover", "rewrite a truncated MCAP file into a valid, indexed one"),
-    "replay": ("services.replay", "republish a recorded MCAP file onto Zenoh"),
+    "replay": ("services.nodes.replay", "republish a recorded MCAP file onto Zenoh"),
     "analyze": ("services.analyze", "run the diagnostics offline on a recording or a measurement file"),
-    "baseline": ("services.baseline", "learn one baseline from several healthy measurement files (phase I pooled)"),
+    "baseline": ("services.tools.baseline", "learn one baseline from several healthy measurement files (phase I pooled)"),
     "inspect": ("services.inspection", "print channels, counts, time span and gaps of an MCAP file"),
     "view": ("services.view", "live view in Rerun (from Zenoh or an MCAP file)"),
 }
@@ -45,21 +47,6 @@ class CliParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # noqa: D401 - argparse API
         self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-class UsageError(Exception):
-    """A bad argument found after parsing (a value out of range, an unwritable path)."""
-
-
-def make_directory(path, what: str) -> None:
-    """Create the directory ``path`` (and its parents) if it is missing; UsageError naming ``what``
-    (the flag, e.g. "--out") when it is a file or cannot be created."""
-    if path.exists() and not path.is_dir():
-        raise UsageError(f"{what} {path} exists and is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"{what} {path}: cannot create the directory ({exc.strerror or exc})") from None
 
 
 def _top_level_help() -> str:
@@ -116,9 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     program = f"gearmon {name}"
     parser, module = build_parser(name)
     args = parser.parse_args(argv[1:])
-    from services.logs import for_command_line
+    from services.nodes.logs import for_command_line
 
-    for_command_line()  # a node's settings then stamp and filter its stderr (services/logs.py)
+    for_command_line()  # a node's settings then stamp and filter its stderr (services/nodes/logs.py)
     try:
         code = int(module.run(args) or 0)
         sys.stdout.flush()  # here, so that a reader gone away is seen here (below), not at exit
@@ -145,8 +132,8 @@ def _reader_gone() -> int:
 
 
 if __name__ == "__main__":
-    # Run as `python -m services.cli`, this file is `__main__`, while the nodes import UsageError from
-    # `services.cli`: go through that module so its UsageError is the one caught.
+    # Run as `python -m services.cli`, this file is `__main__`, while the nodes read `program` from
+    # `services.cli`: go through that module so its `program` is the one set.
     from services.cli import main as _main
 
     raise SystemExit(_main())

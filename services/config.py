@@ -22,15 +22,15 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from schemas import keys
 from schemas.geometry import Geometry, GeometrySettings, TachSettings, window_samples
-from services.cli import UsageError
+from services.errors import UsageError
 from services.realism import Realism
-from services.session import DEFAULT_CONNECT, zenoh_config
+from services.nodes.session import DEFAULT_CONNECT, zenoh_config
 
 
 STREAM_RATE_HELP = "the stream's sample rate in Hz, refusing any other (default: the rate its chunks carry)"
 
 
-LogLevel = Literal["error", "warn", "info", "debug", "trace"]  # services.logs.LEVELS
+LogLevel = Literal["error", "warn", "info", "debug", "trace"]  # services.nodes.logs.LEVELS
 
 
 class NodeConfig(BaseModel):
@@ -38,7 +38,7 @@ class NodeConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    log_level: LogLevel = Field("info", description="least severe stderr lines shown (services/logs.py)")
+    log_level: LogLevel = Field("info", description="least severe stderr lines shown (services/nodes/logs.py)")
     # None: the endpoints of the --zenoh-config file, or DEFAULT_CONNECT without a file.
     connect: list[str] | None = Field(None, description=f"router endpoints (default {DEFAULT_CONNECT})")
     listen: list[str] | None = None
@@ -336,7 +336,7 @@ Model = TypeVar("Model", bound=BaseModel)
 
 
 def add_config_argument(parser: argparse.ArgumentParser) -> None:
-    """--config, and --log-level (services.logs), which every node takes."""
+    """--config, and --log-level (services.nodes.logs), which every node takes."""
     parser.add_argument(
         "--config", metavar="FILE.toml", default=None,
         help="settings file (top-level keys for every node, a [<command>] table for this one); flags override it",
@@ -345,7 +345,7 @@ def add_config_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def add_log_level_argument(parser: argparse.ArgumentParser) -> None:
-    from services.logs import DEFAULT_LEVEL, LEVELS
+    from services.nodes.logs import DEFAULT_LEVEL, LEVELS
 
     parser.add_argument(
         "--log-level", choices=LEVELS, default=None,
@@ -364,7 +364,7 @@ SECTIONS: dict[str, tuple[str, str]] = {
     "alarms": ("services.config", "AlarmsConfig"),
     "up": ("services.config", "UpConfig"),
     "record": ("services.record", "RecordConfig"),
-    "replay": ("services.replay", "ReplayConfig"),
+    "replay": ("services.nodes.replay", "ReplayConfig"),
     "view": ("services.view", "ViewConfig"),
 }
 
@@ -431,7 +431,7 @@ def load(model: type[Model], args: argparse.Namespace, section: str) -> Model:
         raise UsageError("; ".join(problems)) from None
     level = getattr(settings, "log_level", None)
     if level is not None:  # a node: its stderr time-stamped and filtered, Zenoh's log on
-        from services.logs import configure
+        from services.nodes.logs import configure
 
         configure(level)
     return settings

@@ -49,7 +49,7 @@ from schemas import accel_chunk, keys
 from schemas.messages import SOURCE_ROLES, Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
 from schemas.geometry import add_geometry_arguments, add_tach_arguments
 from services.config import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
-from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
+from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
 # Largest chunk accepted, in samples (about 32 s at 30.8 kHz): bounds what one message can allocate.
 MAX_CHUNK_SAMPLES = 1_000_000
@@ -129,7 +129,7 @@ def _atomic_write(path: Path, text: str) -> None:
 def check_state_dir(path: Path | None) -> None:
     """A state directory the monitor can write, created if missing; else UsageError, before any
     connection is made."""
-    from services.cli import UsageError, make_directory
+    from services.errors import UsageError, make_directory
 
     if path is None:
         return

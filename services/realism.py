@@ -101,7 +101,7 @@ def from_args(args: argparse.Namespace) -> Realism:
     """The options of parsed flags; UsageError (one line) when they cannot hold."""
     from pydantic import ValidationError
 
-    from services.cli import UsageError
+    from services.errors import UsageError
 
     given = {k: getattr(args, k) for k in FLAGS if getattr(args, k, None) is not None}
     try:

@@ -62,7 +62,7 @@ from services.recording import (
     RecordingWriter,
     kind_of,
 )
-from services.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
+from services.nodes.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
 
 MONITOR_METADATA_PREFIX = "gearmon.monitor_state/"
 BATCH = 512  # messages written in one go at most (the inbox holds --inbox)
@@ -591,7 +591,7 @@ def configure(parser) -> None:
 
 def run(args) -> int:
 
-    from services.cli import UsageError
+    from services.errors import UsageError
 
     config = load(RecordConfig, args, "record")
     stop = stop_event_on_signals()

@@ -831,7 +831,7 @@ def main(config: ViewConfig, session=None, stop: threading.Event | None = None, 
     """View live traffic until ``stop`` is set (SIGINT/SIGTERM set it from the CLI)."""
     import zenoh
 
-    from services.session import node_id, open_session
+    from services.nodes.session import node_id, open_session
 
     stop = stop or threading.Event()
     sizes = {"events": config.queue_events, "raw": config.queue_raw}
@@ -962,7 +962,7 @@ def _matches(pattern: str, gearbox: str) -> bool:
 def configure(parser: argparse.ArgumentParser) -> None:
     from schemas.geometry import add_geometry_arguments
     from services.config import STREAM_RATE_HELP, add_config_argument, default_help
-    from services.session import add_session_arguments
+    from services.nodes.session import add_session_arguments
 
     parser.add_argument(
         "mcap", nargs="?", type=Path, default=None, metavar="FILE.mcap",
@@ -1006,7 +1006,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> ViewConfig:
-    from services.cli import UsageError
+    from services.errors import UsageError
     from services.config import load
 
     rerun_urls = [c for c in (args.connect or []) if "://" in c]
@@ -1041,14 +1041,14 @@ class SinkError(Exception):
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.cli import UsageError
+    from services.errors import UsageError
 
     config = config_from_args(args)
     if args.mcap is not None and not args.mcap.is_file():
         raise UsageError(f"FILE.mcap {args.mcap}: no such file")
     if config.save is not None and not config.save.parent.exists():
         raise UsageError(f"--save {config.save}: directory {config.save.parent} does not exist")
-    from services.session import stop_event_on_signals
+    from services.nodes.session import stop_event_on_signals
 
     stop = stop_event_on_signals()
     try:

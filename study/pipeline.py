@@ -1,6 +1,6 @@
 """`gearmon study` end to end: simulate, reproduce, repeat over seeds, compare, write the report.
 
-`main(config)` is the whole study; the CLI (services/study.py) only parses arguments into a
+`main(config)` is the whole study; the CLI (services/tools/study.py) only parses arguments into a
 StudyConfig. The same config (and so the same seed) gives byte-identical report files.
 """
 

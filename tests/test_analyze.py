@@ -18,8 +18,8 @@ import pytest
 
 from schemas import keys
 from services.analyze import analyze
-from services.session import open_session, zenoh_config
-from services.up import NodeProcess, free_port
+from services.nodes.session import open_session, zenoh_config
+from services.nodes.up import NodeProcess, free_port
 from test_reliability_harness import Traffic, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]

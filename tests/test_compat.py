@@ -20,8 +20,8 @@ from services.analyze import analyze
 from services.inspection import summarize
 from services.recording import ACCEL_ENCODING, ACCEL_PROTOBUF, Received, RecordingReader, RecordingWriter
 from services.recover import recover
-from services.session import open_session, zenoh_config
-from services.up import free_port
+from services.nodes.session import open_session, zenoh_config
+from services.nodes.up import free_port
 from tests.test_record import _wait_matching
 
 OLD = Path(__file__).resolve().parent / "data" / "recording-0.1.0.mcap"
@@ -125,7 +125,7 @@ def test_the_viewer_shows_either(which, rewritten, tmp_path):
 
 @pytest.mark.parametrize("which", ["old", "new"])
 def test_replay_publishes_the_payloads_as_they_travelled(which, rewritten):
-    from services.replay import ReplayConfig, main as replay
+    from services.nodes.replay import ReplayConfig, main as replay
 
     path = OLD if which == "old" else rewritten
     expected = [d for t, _, d in wire_messages(OLD) if t == keys.accel("gb1")]

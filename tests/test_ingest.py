@@ -1,6 +1,6 @@
 """A measurement file streamed live: `gearmon ingest` -> `gearmon monitor --baseline` raises the
 same alarms as `gearmon analyze` on the same file, to the window and the statistic; the sensor API
-(services.sensor.SensorPublisher) publishes what a DAQ hands it correctly; and the README's
+(services.nodes.sensor.SensorPublisher) publishes what a DAQ hands it correctly; and the README's
 plain-zenoh publisher, run as written, is understood by the monitor. Real Zenoh on 127.0.0.1 (a
 router in this process), nodes as subprocesses."""
 
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from schemas import accel_chunk, keys
-from services.session import open_session, zenoh_config
-from services.up import NodeProcess, free_port
+from services.nodes.session import open_session, zenoh_config
+from services.nodes.up import NodeProcess, free_port
 from test_analyze import wait_alive
 from test_measurements import FS, WINDOW, rig, write_csv
 
@@ -101,7 +101,7 @@ def test_ingest_to_monitor_raises_the_alarms_analyze_finds(tmp_path):
 
 def test_sensor_publisher_publishes_what_a_daq_hands_it(tmp_path):
     from schemas.messages import NodeStatus, Source, Tach
-    from services.sensor import SensorPublisher
+    from services.nodes.sensor import SensorPublisher
 
     router = f"tcp/127.0.0.1:{free_port()}"
     got: dict[str, list] = {"accel": [], "tach": [], "status": []}

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from services.logs import StampedStream, progress_enabled, unstamped
-from services.up import NodeProcess, free_port
+from services.nodes.logs import StampedStream, progress_enabled, unstamped
+from services.nodes.up import NodeProcess, free_port
 
 STAMP = re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z ")
 ZENOH_STAMP = re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d+Z +(WARN|INFO|DEBUG|ERROR|TRACE) ")

@@ -15,8 +15,8 @@ import zenoh
 from schemas import accel_chunk, keys
 from services.config import MonitorNodeConfig
 from services.monitor import MonitorNode
-from services.session import open_session, zenoh_config
-from services.up import free_port
+from services.nodes.session import open_session, zenoh_config
+from services.nodes.up import free_port
 
 FS = 30800.0
 WINDOW = 2800

@@ -34,7 +34,7 @@ from services.recording import (
     sensor_time_ns,
 )
 from services.recover import recover
-from services.session import open_session, zenoh_config
+from services.nodes.session import open_session, zenoh_config
 from test_reliability_harness import Traffic, wait_for
 
 FS = 30800.0

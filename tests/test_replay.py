@@ -9,8 +9,8 @@ import time
 import pytest
 
 from schemas import keys
-from services.replay import KeyFilter, ReplayConfig, main as replay_main
-from services.session import open_session, zenoh_config
+from services.nodes.replay import KeyFilter, ReplayConfig, main as replay_main
+from services.nodes.session import open_session, zenoh_config
 from tests.test_record import accel_payload, alarm_payload, free_port
 from services.recording import RecordingWriter, channel_spec_for
 

@@ -14,7 +14,7 @@ from gearmodel.gearbox import Gearbox
 from gearmodel.parameters import GearParameters
 from schemas import accel_chunk, keys
 from schemas.messages import Tach
-from services.sim import ChunkFeed, model_block
+from services.nodes.sim import ChunkFeed, model_block
 from test_reliability_harness import Node, client_config, free_port, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 
@@ -92,7 +92,7 @@ def test_the_sim_process_publishes_the_samples_of_one_long_run(tmp_path):
 
 def test_the_source_record_names_the_realism_options_that_differ_from_the_papers():
     from services.config import SimConfig
-    from services.sim import source
+    from services.nodes.sim import source
 
     gb = Gearbox(QUICK)
     assert source(SimConfig(gearbox="g1"), "sim-1", gb).realism == {}

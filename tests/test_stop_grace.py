@@ -13,7 +13,7 @@ import pytest
 STALLED_NODE = textwrap.dedent(
     """
     import sys, threading
-    from services.session import stop_event_on_signals
+    from services.nodes.session import stop_event_on_signals
     stop = stop_event_on_signals(grace=float(sys.argv[1]) if sys.argv[1] != "none" else None)
     print("ready", flush=True)
     stop.wait()

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from services.session import open_session, zenoh_config
-from services.up import NodeProcess, free_port, wait_for_port
+from services.nodes.session import open_session, zenoh_config
+from services.nodes.up import NodeProcess, free_port, wait_for_port
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMAS = {p.name.split(".")[0]: json.loads(p.read_text()) for p in (ROOT / "schemas" / "json").glob("*.schema.json")}
@@ -176,7 +176,7 @@ class ManualClock:
 
 
 def test_pacer_schedules_by_absolute_deadlines_so_overheads_do_not_accumulate():
-    from services.sensor import Pacer
+    from services.nodes.sensor import Pacer
 
     clock = ManualClock()
     pacer = Pacer(speed=2.0, clock=clock)

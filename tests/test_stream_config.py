@@ -5,9 +5,10 @@ import math
 
 import pytest
 
-from services.cli import UsageError, build_parser
+from services.cli import build_parser
+from services.errors import UsageError
 from services.config import MonitorNodeConfig, SimConfig, load
-from services.session import zenoh_config
+from services.nodes.session import zenoh_config
 
 
 def _args(command, argv):

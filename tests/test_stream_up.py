@@ -11,7 +11,7 @@ from pathlib import Path
 
 import zenoh
 
-from services.up import free_port
+from services.nodes.up import free_port
 from test_reliability_harness import client_config
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -331,8 +331,8 @@ def test_the_monitor_node_derives_the_tach_of_a_stream_without_one(tmp_path):
     from schemas.messages import NodeStatus
     from services.config import MonitorNodeConfig
     from services.monitor import MonitorNode
-    from services.session import open_session, zenoh_config
-    from services.up import free_port
+    from services.nodes.session import open_session, zenoh_config
+    from services.nodes.up import free_port
     from tests.test_monitor_node import wait_for
 
     x = Gearbox(GearParameters(), noise_var=0.001, seed=3).generate(int(3 * FS)).signal.astype(np.float32)

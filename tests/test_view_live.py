@@ -15,10 +15,10 @@ import zenoh
 
 from diagnostics.baseline import Baseline
 from schemas import accel_chunk
-from services.logs import unstamped
+from services.nodes.logs import unstamped
 from services.recording import RecordingReader
 from services.rerun_layout import GearboxPaths
-from services.up import NodeProcess, free_port, wait_for_port
+from services.nodes.up import NodeProcess, free_port, wait_for_port
 from services.view import recorded_rows
 from test_reliability_harness import Traffic, client_config, wait_for
 

@@ -22,7 +22,7 @@ import re
 import sys
 from typing import Any, Iterable
 
-from services.cli import UsageError
+from services.errors import UsageError
 
 CHART_NAMES = ("shewhart", "ewma", "cusum")
 

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from schemas import keys
 from services.config import UpConfig, add_log_level_argument, default_help
-from services.logs import CurrentStdout, unstamped
+from services.nodes.logs import CurrentStdout, unstamped
 
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -108,7 +108,7 @@ def wait_for_nodes(endpoint: str, roles: list[str], nodes: list[NodeProcess], ti
     """Wait until a node of each role shows its liveliness token on the router at ``endpoint``
     (every node declares it once its subscribers are declared: a token seen is a node listening).
     Returns the roles still missing when ``timeout`` passed or one of ``nodes`` exited."""
-    from services.session import open_session, zenoh_config
+    from services.nodes.session import open_session, zenoh_config
 
     missing = list(roles)
     deadline = time.monotonic() + timeout
@@ -332,9 +332,9 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None, gearbo
 
 
 def run(args) -> int:
-    from services.cli import UsageError
+    from services.errors import UsageError
     from services.config import load
-    from services.session import stop_event_on_signals
+    from services.nodes.session import stop_event_on_signals
 
     if args.duration == 0:
         args.duration = None
@@ -367,7 +367,7 @@ def run(args) -> int:
 def file_gearboxes(config: UpConfig) -> list[str]:
     """The gearbox ids ingest will publish --file as; a file that cannot be read is a UsageError
     before any node starts."""
-    from services.cli import UsageError
+    from services.errors import UsageError
     from services.measurements import MeasurementError
     from services.config import FileSource
     from services.measurements.source import open_source

@@ -27,8 +27,8 @@ from pydantic import Field, field_validator
 from schemas import keys
 from services.config import NodeConfig, add_config_argument, load
 from services.recording import ACCEL_ENCODING, ACCEL_PROTOBUF, RecordingError, RecordingReader, UnreadableRecording
-from services.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
-from services.sensor import Pacer
+from services.nodes.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
+from services.nodes.sensor import Pacer
 
 # The Zenoh encoding of a recorded channel's messages (the reader gives them in their wire form:
 # an acceleration chunk recorded as protobuf goes out as the binary chunk it came as).
@@ -139,7 +139,7 @@ def configure(parser) -> None:
 
 
 def run(args) -> int:
-    from services.cli import UsageError
+    from services.errors import UsageError
 
     config = load(ReplayConfig, args, "replay")
     stop = stop_event_on_signals()

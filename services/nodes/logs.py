@@ -132,7 +132,7 @@ def configure(level: str = DEFAULT_LEVEL) -> None:
 
 def start_zenoh_log() -> None:
     """Start Zenoh's own log at the configured level (RUST_LOG, when set, instead); once per
-    process, and only in a node configured by configure(). services.session calls it once the
+    process, and only in a node configured by configure(). services.nodes.session calls it once the
     session is open, or as soon as the node says it is still waiting for its router: a session that
     cannot open at all (a port in use, a missing certificate) is one gearmon line that gives
     Zenoh's reason, not that line and Zenoh's error besides; everything after is Zenoh's to say."""

@@ -7,7 +7,7 @@ several channels), --tach-channel, --start/--end. Each channel goes out on gearm
 in the binary layout of schemas/accel_chunk.md (--chunk samples a chunk, 10 ms by default), its
 tach pulses on gearmon/<gearbox>/tach when the file has a --tach-channel, a status every second on
 gearmon/<gearbox>/status, and gearmon/<gearbox>/source answers with the file, the channel and the
-rate, through services.sensor.SensorPublisher like the simulator. Monitor, recorder, viewer and
+rate, through services.nodes.sensor.SensorPublisher like the simulator. Monitor, recorder, viewer and
 alarms run on it unchanged, and `gearmon monitor` finds the same alarms as `gearmon analyze` on the
 same file, to the window.
 
@@ -31,8 +31,8 @@ import threading
 
 from services.config import IngestConfig, add_config_argument, default_help, load
 from services.measurements import MeasurementError
-from services.sensor import Pacer
-from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
+from services.nodes.sensor import Pacer
+from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
 
 def configure(parser) -> None:
@@ -58,7 +58,7 @@ def main(config: IngestConfig, stop: threading.Event | None = None) -> int:
     from schemas.messages import Source
     from services import gearmon_version
     from services.measurements.source import open_source
-    from services.sensor import SensorPublisher
+    from services.nodes.sensor import SensorPublisher
 
     import time
 
@@ -107,7 +107,7 @@ def main(config: IngestConfig, stop: threading.Event | None = None) -> int:
 
 
 def run(args) -> int:
-    from services.cli import UsageError
+    from services.errors import UsageError
 
     if args.file is None and not args.config:
         raise UsageError("FILE is required (or a --config file that names one)")

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from services.cli import UsageError
+from services.errors import UsageError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

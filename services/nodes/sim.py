@@ -11,7 +11,7 @@ every recording so that a log says what made it.
 
 At --speed 1 each chunk is published when the sensor time of its last sample has elapsed on the
 wall clock, scheduled by absolute deadlines so the stream never drifts; --speed N runs N times
-faster, --speed max as fast as the simulator goes. It publishes through services.sensor.SensorPublisher,
+faster, --speed max as fast as the simulator goes. It publishes through services.nodes.sensor.SensorPublisher,
 as `gearmon ingest` and a live acquisition do.
 """
 
@@ -28,8 +28,8 @@ from schemas.messages import Source
 from services import gearmon_version
 from services.config import SimConfig, add_config_argument, default_help, load
 from services.realism import Realism
-from services.sensor import Pacer, SensorPublisher
-from services.session import add_session_arguments, node_id, open_session, stop_event_on_signals
+from services.nodes.sensor import Pacer, SensorPublisher
+from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
 
 def configure(parser) -> None:
@@ -159,7 +159,7 @@ def main(config: SimConfig, stop: threading.Event | None = None) -> int:
 
 
 def run(args) -> int:
-    from services.cli import UsageError
+    from services.errors import UsageError
 
     if args.gearbox is None and not args.config:
         raise UsageError("--gearbox ID is required")

@@ -139,7 +139,7 @@ def configure(parser) -> None:
 def run(args) -> int:
     from diagnostics.errors import DiagnosticsError
     from services.analyze import ReadingBar, monitor_config_for, monitor_node, save_baselines
-    from services.cli import UsageError
+    from services.errors import UsageError
     from services.measurements import MeasurementError
     from services.measurements.source import file_source, open_source
 

@@ -12,7 +12,7 @@ import sys
 import threading
 
 from services.config import RouterConfig, add_config_argument, load
-from services.session import open_session, stop_event_on_signals
+from services.nodes.session import open_session, stop_event_on_signals
 
 
 def configure(parser) -> None:

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import zenoh
 
-from services.cli import UsageError
-from services.logs import start_zenoh_log
+from services.errors import UsageError
+from services.nodes.logs import start_zenoh_log
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 _RUST_LOCATION = re.compile(r"\s+at /\S+\.rs:\d+\.?")

@@ -22,7 +22,7 @@ import math
 import os
 
 from schemas.geometry import PAPER_WINDOW
-from services.cli import UsageError
+from services.errors import UsageError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -24,8 +24,8 @@ import math
 import sys
 from typing import Any
 
-from services.cli import UsageError
-from services.commands.chart import add_chart_arguments, chart_params, usage_from
+from services.errors import UsageError
+from services.tools.chart import add_chart_arguments, chart_params, usage_from
 
 _LIMIT_FLAG = {"shewhart": "--L", "ewma": "--L", "cusum": "--h"}
 _DEFAULTS = {

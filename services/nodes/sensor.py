@@ -2,8 +2,8 @@
 hands its numpy blocks to.
 
     import numpy as np, zenoh
-    from services.sensor import SensorPublisher
-    from services.session import open_session, zenoh_config
+    from services.nodes.sensor import SensorPublisher
+    from services.nodes.session import open_session, zenoh_config
 
     with open_session(zenoh_config(connect=["tcp/127.0.0.1:7447"])) as session, \\
             SensorPublisher(session, "press-7", sample_rate=25600.0, units="m/s^2",
@@ -37,7 +37,7 @@ import zenoh
 from schemas import accel_chunk, keys
 from schemas.messages import NodeStatus, Source, Tach
 from services import gearmon_version
-from services.session import node_id
+from services.nodes.session import node_id
 
 
 class Pacer:
