@@ -30,8 +30,11 @@ import rerun as rr
 from schemas import accel_chunk
 from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_WINDOW
 from schemas.messages import ChartPoint, FeatureSample, Tach
-from services.rerun_layout import SENSOR_TIME
-from services.view import Inbox, RerunView, Sinks, ViewConfig, new_recording
+from services.viewer.config import ViewConfig
+from services.viewer.entities import SENSOR_TIME
+from services.viewer.inbox import Inbox
+from services.viewer.rerun_view import RerunView
+from services.viewer.sinks import Sinks, new_recording
 
 FS, CHUNK, WINDOW = PAPER_SAMPLE_RATE, 308, PAPER_WINDOW
 

@@ -34,7 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "analyze": ("services.analyze", "run the diagnostics offline on a recording or a measurement file"),
     "baseline": ("services.tools.baseline", "learn one baseline from several healthy measurement files (phase I pooled)"),
     "inspect": ("services.inspection", "print channels, counts, time span and gaps of an MCAP file"),
-    "view": ("services.view", "live view in Rerun (from Zenoh or an MCAP file)"),
+    "view": ("services.nodes.view", "live view in Rerun (from Zenoh or an MCAP file)"),
 }
 
 

@@ -365,7 +365,7 @@ SECTIONS: dict[str, tuple[str, str]] = {
     "up": ("services.config", "UpConfig"),
     "record": ("services.record", "RecordConfig"),
     "replay": ("services.nodes.replay", "ReplayConfig"),
-    "view": ("services.view", "ViewConfig"),
+    "view": ("services.viewer.config", "ViewConfig"),
 }
 
 

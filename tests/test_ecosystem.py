@@ -296,7 +296,9 @@ def test_view_save_writes_few_large_chunks(recording, tmp_path):
     smaller .rrd than the same view batched for a live viewer, with every row kept."""
     from rerun.chunk import RrdReader
 
-    from services.view import ViewConfig, new_recording, view_recording
+    from services.viewer.config import ViewConfig
+    from services.viewer.offline import view_recording
+    from services.viewer.sinks import new_recording
 
     def stats(path):
         chunks = rows = 0

@@ -90,7 +90,7 @@ def test_monitor_flags_and_toml_keys_make_the_monitors_geometry(tmp_path):
 
 
 def test_view_takes_the_geometry_for_its_spectrum(tmp_path):
-    from services.view import config_from_args
+    from services.nodes.view import config_from_args
 
     parser, _ = build_parser("view")
     config = config_from_args(parser.parse_args(["--save", str(tmp_path / "v.rrd"), "--teeth", "20",

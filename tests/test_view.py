@@ -17,17 +17,15 @@ from diagnostics.baseline import design_baseline
 from diagnostics.spectrum import mesh_spectrum
 from schemas import accel_chunk
 from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, Tach
-from services.rerun_layout import EnvelopeDecimator, GearboxPaths, blueprint
-from services.view import (
-    Inbox,
-    RerunView,
-    Sinks,
-    ViewConfig,
-    mesh_line_bars,
-    new_recording,
-    recorded_rows,
-    view_recording,
-)
+from rrd import recorded_rows
+from services.viewer.config import ViewConfig
+from services.viewer.entities import GearboxPaths
+from services.viewer.envelope import EnvelopeDecimator
+from services.viewer.inbox import Inbox
+from services.viewer.layout import blueprint
+from services.viewer.offline import view_recording
+from services.viewer.rerun_view import RerunView, mesh_line_bars
+from services.viewer.sinks import Sinks, new_recording
 
 FS = 30800.0
 BASELINE = design_baseline(np.random.default_rng(0).normal(0.078, 0.003, 30))
@@ -307,8 +305,22 @@ def test_config_rejects_sidebands_reaching_the_next_harmonic():
 
 
 def test_tach_gives_the_shaft_speed(synthetic_rrd):
-    *_, view = synthetic_rrd
-    assert view._gearboxes["gb1"].shaft_hz == pytest.approx(22.0)
+    _, rows, *_ = synthetic_rrd
+    # One pulse every 1400 samples: 22 Hz. The spectrum's bins (FS / 2800 = 11 Hz apart) are then
+    # half an order apart on its x axis, which is in orders of the measured speed.
+    orders = rows[GearboxPaths("gb1").spectrum_magnitude][-1]["BarChart:abscissa"]
+    assert FS / 2800 / np.diff(orders) == pytest.approx(22.0)
+
+
+def test_tach_speed_forgets_the_last_pulse_across_a_lost_block():
+    from diagnostics.tach import TachSpeed
+
+    speed = TachSpeed()
+    assert speed.push(0, 1000, [100], FS) is None  # one pulse: no spacing yet
+    assert speed.push(1000, 2000, [1500], FS) == FS / 1400
+    # Block 2000..3000 lost: its pulse at 2900 is missing; 1500 -> 4300 is not one revolution.
+    assert speed.push(3000, 5000, [4300], FS) == FS / 1400  # no new spacing, the speed as it was
+    assert speed.push(5000, 6000, [5000], FS) == FS / 700
 
 
 def test_blueprint_has_a_tab_per_gearbox():
@@ -425,7 +437,7 @@ def test_offline_gearbox_pattern_keeps_only_the_matching_gearboxes(tmp_path):
 
 def test_settings_from_toml_and_flags(tmp_path):
     from services.cli import build_parser
-    from services.view import config_from_args
+    from services.nodes.view import config_from_args
 
     toml = tmp_path / "gearmon.toml"
     toml.write_text('connect = ["tcp/127.0.0.1:7999"]\n[view]\nenvelope = 100\nteeth = 15\n')
@@ -480,7 +492,7 @@ def test_status_lines_only_on_change_and_never_the_views_own(tmp_path):
 
 
 def test_fleet_overview_is_worst_first_and_names_each_gearbox_s_tab():
-    from services.view import fleet_markdown
+    from services.viewer.markdown import fleet_markdown
 
     raised = Alarm(gearbox="gb1", chart="ewma", feature="std", window_index=12, window_start_s=_window_times(12)[0],
                    window_end_s=_window_times(12)[1], statistic=0.084, cl=0.078, ucl=0.0811, lcl=0.075,
@@ -505,7 +517,7 @@ def test_fleet_overview_is_worst_first_and_names_each_gearbox_s_tab():
 def test_the_fleet_tab_comes_first(synthetic_rrd):
     import rerun.blueprint as rrb
 
-    from services.rerun_layout import FLEET_OVERVIEW
+    from services.viewer.entities import FLEET_OVERVIEW
 
     *_, view = synthetic_rrd
     root = blueprint(view.layout(), orders=frozenset({"gb1"})).root_container

@@ -17,9 +17,9 @@ from diagnostics.baseline import Baseline
 from schemas import accel_chunk
 from services.nodes.logs import unstamped
 from services.recording import RecordingReader
-from services.rerun_layout import GearboxPaths
+from services.viewer.entities import GearboxPaths
 from services.nodes.up import NodeProcess, free_port, wait_for_port
-from services.view import recorded_rows
+from rrd import recorded_rows
 from test_reliability_harness import Traffic, client_config, wait_for
 
 ONSET = 3.0  # s of sensor time: 33 windows, the first LEARN of them phase I
@@ -207,7 +207,7 @@ def test_serve_web_binds_loopback_only_and_stops_with_the_view(tmp_path):
 # The proxy stops on SIGINT without writing the .rrd footer; Rerun's reader says so and reads on.
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_connect_with_a_rerun_url_streams_to_that_viewer(tmp_path):
-    from services.view import rerun_executable
+    from services.viewer.sinks import rerun_executable
 
     router_port, viewer_port = free_port(), free_port()
     endpoint = f"tcp/127.0.0.1:{router_port}"

@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from services.view import rerun_executable
+from services.viewer.sinks import rerun_executable
 
 
 def free_port() -> int:

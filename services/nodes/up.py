@@ -258,7 +258,7 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None, gearbo
             recording = config.out / "gearmon.mcap"
             nodes.append(NodeProcess("record", "--out", recording, *connect, **logged))
             outputs.append(f"recording: {recording} (gearmon inspect {recording})")
-        if config.view and _available("services.view"):
+        if config.view and _available("services.nodes.view"):
             rrd = config.out / "gearmon.rrd"
             nodes.append(NodeProcess("view", "--save", rrd, *connect, **logged))
             outputs.append(f"viewer file: {rrd} (rerun {rrd})")
