@@ -33,7 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from schemas import accel_chunk, keys  # noqa: E402
-from services.recording import RecordingWriter, channel_spec_for  # noqa: E402
+from schemas.recording import channel_spec_for  # noqa: E402
+from services.recording.writer import RecordingWriter  # noqa: E402
 
 FS = 30800.0
 CHUNK = 308

@@ -43,7 +43,9 @@ sys.path.insert(0, str(ROOT))
 from schemas import accel_chunk, keys  # noqa: E402
 from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_WINDOW  # noqa: E402
 from schemas.messages import ChartPoint, FeatureSample, NodeStatus, Tach  # noqa: E402
-from services.recording import COMPRESSIONS, RecordingReader, RecordingWriter, channel_spec_for  # noqa: E402
+from schemas.recording import channel_spec_for  # noqa: E402
+from services.recording.reader import RecordingReader  # noqa: E402
+from services.recording.writer import COMPRESSIONS, RecordingWriter  # noqa: E402
 
 FS = PAPER_SAMPLE_RATE
 CHUNK = 308  # 10 ms, the simulator's default
@@ -112,10 +114,12 @@ def write_mcap(path: Path, traffic, compression: str, packed: bool = True) -> fl
 def write_recorder(path: Path, traffic, batch: int, traffic_clock: bool = False) -> float:
     """The recorder's loop body without Zenoh: ``batch`` messages from the inbox at a time through
     Recorder.write_many (publish time read from each message, channel lookup, MCAP records), then
-    the time-bound flush (tick) on time.monotonic(), as services/record.py's main loop does: at full
+    the time-bound flush (tick) on time.monotonic(), as the recorder node's loop (services/nodes/record.py) does: at full
     speed chunks close on size. ``traffic_clock``: tick on the traffic's own time instead, a flush
     per second of traffic, as when the same messages arrive in real time."""
-    from services.record import Received, RecordConfig, Recorder
+    from services.nodes.record import RecordConfig
+    from services.recording.recorder import Recorder
+    from services.recording.writer import Received
 
     items = [Received(key, payload, "", log_time) for key, payload, log_time, _ in traffic]
     batches = [items[i:i + batch] for i in range(0, len(items), batch)]

@@ -42,8 +42,9 @@ from pydantic import ValidationError
 
 from schemas import keys
 from schemas.geometry import add_geometry_arguments, add_tach_arguments, geometry_settings
-from services.record import MONITOR_METADATA_PREFIX
-from services.recording import RecordingError, RecordingReader, kind_of
+from schemas.recording import MONITOR_METADATA_PREFIX, kind_of
+from services.recording.errors import RecordingError
+from services.recording.reader import RecordingReader
 
 # Chunks accepted between two pushes into the ConditionMonitor: contiguous chunks are merged into
 # one push (the windows are the same whatever the chunking). 32 and 64 measured alike, 256 slower:

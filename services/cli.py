@@ -28,12 +28,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "ingest": ("services.nodes.ingest", "publish a measurement file (CSV, WAV, npy/npz, mat) as live sensors over Zenoh"),
     "monitor": ("services.monitor", "window the stream, update control charts, publish alarms"),
     "alarms": ("services.nodes.alarms", "print alarms as JSON lines (reference subscriber)"),
-    "record": ("services.record", "record Zenoh traffic to an MCAP file"),
-    "recover": ("services.recover", "rewrite a truncated MCAP file into a valid, indexed one"),
+    "record": ("services.nodes.record", "record Zenoh traffic to an MCAP file"),
+    "recover": ("services.tools.recover", "rewrite a truncated MCAP file into a valid, indexed one"),
     "replay": ("services.nodes.replay", "republish a recorded MCAP file onto Zenoh"),
     "analyze": ("services.analyze", "run the diagnostics offline on a recording or a measurement file"),
     "baseline": ("services.tools.baseline", "learn one baseline from several healthy measurement files (phase I pooled)"),
-    "inspect": ("services.inspection", "print channels, counts, time span and gaps of an MCAP file"),
+    "inspect": ("services.tools.inspect", "print channels, counts, time span and gaps of an MCAP file"),
     "view": ("services.nodes.view", "live view in Rerun (from Zenoh or an MCAP file)"),
 }
 

@@ -363,7 +363,7 @@ SECTIONS: dict[str, tuple[str, str]] = {
     "monitor": ("services.config", "MonitorNodeConfig"),
     "alarms": ("services.config", "AlarmsConfig"),
     "up": ("services.config", "UpConfig"),
-    "record": ("services.record", "RecordConfig"),
+    "record": ("services.nodes.record", "RecordConfig"),
     "replay": ("services.nodes.replay", "ReplayConfig"),
     "view": ("services.viewer.config", "ViewConfig"),
 }

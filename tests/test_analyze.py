@@ -159,7 +159,7 @@ def test_alarms_live_equal_alarms_replayed_equal_alarms_analyzed(recorded):
 
 
 def test_the_recording_holds_the_live_alarms_and_every_sample(recorded):
-    from services.inspection import summarize
+    from services.recording.inspect import summarize
 
     summary = summarize(recorded["file"])
     assert summary.complete and not summary.truncated
@@ -201,7 +201,8 @@ def test_analyze_bad_input_is_one_clear_line(tmp_path, recorded, capsys):
 def test_a_truncated_recording_is_analyzed_as_far_as_it_is_readable(tmp_path, recorded, capsys):
     from services.cli import main
 
-    from services.recording import RecordingReader, RecordingWriter
+    from services.recording.reader import RecordingReader
+    from services.recording.writer import RecordingWriter
 
     # The live recording in small chunks (a flush every 100 messages), then cut in half.
     chunked = tmp_path / "chunked.mcap"
@@ -232,7 +233,7 @@ class _no_exit:
 
 
 def test_from_recording_uses_the_live_monitors_settings_and_baseline(recorded):
-    from services.inspection import summarize
+    from services.recording.inspect import summarize
 
     meta = summarize(recorded["file"]).metadata[f"gearmon.monitor_state/{GEARBOX}"]
     assert json.loads(meta["baseline"])["features"]["std"]["mu0"] == 0.07839

@@ -17,9 +17,11 @@ from mcap.reader import make_reader
 from schemas import accel_chunk, keys
 from schemas.messages import Alarm, ChartPoint, FeatureSample, NodeStatus, Tach
 from services.analyze import analyze
-from services.inspection import summarize
-from services.recording import ACCEL_ENCODING, ACCEL_PROTOBUF, Received, RecordingReader, RecordingWriter
-from services.recover import recover
+from schemas.recording import ACCEL_ENCODING, ACCEL_PROTOBUF
+from services.recording.inspect import summarize
+from services.recording.reader import RecordingReader
+from services.recording.recover import recover
+from services.recording.writer import Received, RecordingWriter
 from services.nodes.session import open_session, zenoh_config
 from services.nodes.up import free_port
 from tests.test_record import _wait_matching

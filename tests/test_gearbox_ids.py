@@ -130,7 +130,7 @@ def test_a_newline_in_a_key_is_refused_and_counted_by_every_live_node_and_offlin
 
     # Offline: the recording holds the bad keys; analyze and the viewer skip them and go on.
     recording = tmp_path / "run.mcap"
-    from services.recording import RecordingReader
+    from services.recording.reader import RecordingReader
 
     topics = {m.topic for m in RecordingReader(str(recording)).messages()}
     assert "gearmon/x\n/accel" in topics

@@ -199,7 +199,8 @@ def test_a_monitor_refuses_a_baseline_of_another_geometry():
 
 
 def _recording(path, fs: float, seconds: float, gearbox: str = "gb1"):
-    from services.recording import RecordingWriter, channel_spec_for, sensor_time_ns
+    from schemas.recording import channel_spec_for, sensor_time_ns
+    from services.recording.writer import RecordingWriter
 
     writer = RecordingWriter(path)
     key = keys.accel(gearbox)

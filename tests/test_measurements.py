@@ -185,7 +185,8 @@ def test_mat_v5_and_v73(tmp_path):
 
 def test_mcap_recording_channels_are_its_gearboxes(tmp_path):
     from schemas import accel_chunk, keys
-    from services.recording import RecordingWriter, channel_spec_for
+    from schemas.recording import channel_spec_for
+    from services.recording.writer import RecordingWriter
 
     x = known(channels=1)[:, 0].astype(np.float32)
     path = tmp_path / "run.mcap"

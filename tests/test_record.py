@@ -23,17 +23,13 @@ from mcap.reader import make_reader
 
 from schemas import accel_chunk, accel_protobuf, keys
 from schemas.messages import Alarm, MonitorState, Tach
-from services.record import MONITOR_METADATA_PREFIX, Received, RecordConfig, Recorder, main as record_main
-from services.recording import (
-    ACCEL_PROTOBUF,
-    RECORDING_METADATA,
-    RecordingError,
-    RecordingReader,
-    RecordingWriter,
-    channel_spec_for,
-    sensor_time_ns,
-)
-from services.recover import recover
+from schemas.recording import ACCEL_PROTOBUF, MONITOR_METADATA_PREFIX, RECORDING_METADATA, channel_spec_for, sensor_time_ns
+from services.nodes.record import RecordConfig, main as record_main
+from services.recording.errors import RecordingError
+from services.recording.reader import RecordingReader
+from services.recording.recorder import Recorder
+from services.recording.recover import recover
+from services.recording.writer import Received, RecordingWriter
 from services.nodes.session import open_session, zenoh_config
 from test_reliability_harness import Traffic, wait_for
 
@@ -311,7 +307,7 @@ def test_sigint_finishes_and_sigkill_loses_at_most_the_flush_interval(router, tm
 
 def test_phase_watch_notices_each_new_monitor_phase():
     from schemas.messages import NodeStatus
-    from services.record import PhaseWatch
+    from services.recording.recorder import PhaseWatch
 
     def status(gearbox, role, state):
         payload = NodeStatus(gearbox=gearbox, node=f"{role}-1", role=role, state=state, wall_time_s=0.0)
@@ -352,7 +348,7 @@ def test_phase_watch_asks_at_most_its_budget_a_second_whatever_the_statuses_say(
     """Forged statuses that flip a monitor's state at every message: 20 queries a second at most,
     not one per message (a fuzzed stream had the recorder query thousands of times a minute)."""
     from schemas.messages import NodeStatus
-    from services.record import PhaseWatch
+    from services.recording.recorder import PhaseWatch
 
     clock = [0.0]
     watch = PhaseWatch(clock=lambda: clock[0])

@@ -8,8 +8,9 @@ import json
 import numpy as np
 
 from schemas import accel_chunk, keys
-from services.inspection import render, summarize
-from services.recording import RECORDING_METADATA, RecordingWriter, channel_spec_for
+from schemas.recording import RECORDING_METADATA, channel_spec_for
+from services.recording.inspect import render, summarize
+from services.recording.writer import RecordingWriter
 from tests.test_record import alarm_payload
 
 FS = 30800.0

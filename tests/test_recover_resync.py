@@ -3,7 +3,7 @@ chunk's framing, a chunk's bytes removed, the chunk holding the channel definiti
 damaged range is skipped and reported, every later intact chunk is kept, and the result reads
 back with the mcap indexed reader.
 
-The files are written by services.recording.RecordingWriter, as the recorder writes them (channels
+The files are written by services.recording.writer.RecordingWriter, as the recorder writes them (channels
 registered on first use, chunks closed by flushes), with noise-like float32 acceleration."""
 
 from __future__ import annotations
@@ -15,8 +15,9 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import accel_chunk, accel_protobuf, keys
-from services.recover import recover
-from services.recording import RecordingWriter, channel_spec_for, sensor_time_ns
+from schemas.recording import channel_spec_for, sensor_time_ns
+from services.recording.recover import recover
+from services.recording.writer import RecordingWriter
 
 FS = 30800.0
 CHUNK = 308
@@ -84,7 +85,7 @@ def test_a_chunk_with_a_bad_crc_is_skipped_its_messages_counted_and_every_later_
     path.write_bytes(bytes(data))
     # inspect reads up to the damage whatever the compression (a broken zstd or lz4 block raises its
     # library's own error), and says what recover can do
-    from services.inspection import render, summarize
+    from services.recording.inspect import render, summarize
 
     summary = summarize(path)
     assert summary.truncated and summary.messages == len(flat(chunks[:4]))

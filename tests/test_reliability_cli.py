@@ -67,7 +67,8 @@ def tiny_recording(path: Path) -> Path:
     import numpy as np
 
     from schemas import accel_chunk, keys
-    from services.recording import RecordingWriter, channel_spec_for
+    from schemas.recording import channel_spec_for
+    from services.recording.writer import RecordingWriter
 
     writer = RecordingWriter(path)
     for i in range(10):

@@ -12,7 +12,8 @@ from schemas import keys
 from services.nodes.replay import KeyFilter, ReplayConfig, main as replay_main
 from services.nodes.session import open_session, zenoh_config
 from tests.test_record import accel_payload, alarm_payload, free_port
-from services.recording import RecordingWriter, channel_spec_for
+from schemas.recording import channel_spec_for
+from services.recording.writer import RecordingWriter
 
 SPACING_NS = 20_000_000  # 20 ms between recorded messages
 

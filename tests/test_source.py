@@ -16,7 +16,7 @@ from gearmodel.parameters import GearParameters
 from schemas import keys
 from schemas.generate import JSON_DIR
 from schemas.messages import NodeStatus, Source
-from services.recording import metadata_base_name
+from schemas.recording import metadata_base_name
 from test_reliability_harness import Node, Traffic, client_config, free_port, run_gearmon, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 
@@ -96,7 +96,9 @@ def test_the_recording_holds_the_configuration_of_every_simulator_and_inspect_pr
 
 
 def test_the_recorder_asks_a_source_once_per_simulator_node_and_a_monitor_per_phase():
-    from services.record import PhaseWatch, Received, source_record
+    from schemas.recording import source_record
+    from services.recording.recorder import PhaseWatch
+    from services.recording.writer import Received
 
     def status(gearbox, node, role, state):
         payload = NodeStatus(gearbox=gearbox, node=node, role=role, state=state, wall_time_s=0.0)

@@ -270,7 +270,8 @@ def test_analyze_of_a_recording_without_a_tach_derives_it_for_the_synchronous_fe
     from gearmodel.parameters import GearParameters
     from schemas import accel_chunk, keys
     from services.cli import main
-    from services.recording import RecordingWriter, channel_spec_for, sensor_time_ns
+    from schemas.recording import channel_spec_for, sensor_time_ns
+    from services.recording.writer import RecordingWriter
 
     def write(path, x):
         """A recording of x as gb1's acceleration alone, in 10 ms chunks."""

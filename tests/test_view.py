@@ -336,8 +336,8 @@ def test_blueprint_has_a_tab_per_gearbox():
 
 
 def test_offline_mcap_gives_the_same_charts_as_live(tmp_path):
-    from services.record import MONITOR_METADATA_PREFIX
-    from services.recording import RecordingWriter, channel_spec_for
+    from schemas.recording import MONITOR_METADATA_PREFIX, channel_spec_for
+    from services.recording.writer import RecordingWriter
 
     mcap = tmp_path / "run.mcap"
     writer = RecordingWriter(mcap)
@@ -389,7 +389,8 @@ def test_cli_rejects_bad_arguments_in_one_line(argv, message, tmp_path, monkeypa
 
 def test_cli_view_of_an_mcap_file_runs_as_a_command(tmp_path):
     """The installed `gearmon` entry point, end to end on a tiny recording."""
-    from services.recording import RecordingWriter, channel_spec_for
+    from schemas.recording import channel_spec_for
+    from services.recording.writer import RecordingWriter
 
     mcap = tmp_path / "tiny.mcap"
     writer = RecordingWriter(mcap)
@@ -422,7 +423,8 @@ def test_one_subtree_per_gearbox_and_a_tab_each(tmp_path):
 
 
 def test_offline_gearbox_pattern_keeps_only_the_matching_gearboxes(tmp_path):
-    from services.recording import RecordingWriter, channel_spec_for
+    from schemas.recording import channel_spec_for
+    from services.recording.writer import RecordingWriter
 
     mcap = tmp_path / "two.mcap"
     writer = RecordingWriter(mcap)

@@ -1,7 +1,7 @@
 """gearmon's own MCAP recordings as a measurement file: each recorded gearbox is a channel, named
 by its gearbox id, with its recorded sample indices, rate and tach pulses.
 
-Read with :class:`services.recording.RecordingReader` (the streaming reader, so a recording cut
+Read with :class:`services.recording.reader.RecordingReader` (the streaming reader, so a recording cut
 short yields what it holds). Gaps in a recorded stream stay gaps: its samples keep their indices.
 """
 
@@ -25,7 +25,9 @@ class McapFile(MeasurementFile):
 
     @classmethod
     def open(cls, path) -> "McapFile":
-        from services.recording import RecordingError, RecordingReader, kind_of
+        from schemas.recording import kind_of
+        from services.recording.errors import RecordingError
+        from services.recording.reader import RecordingReader
 
         self = cls(path)
         try:
@@ -46,7 +48,8 @@ class McapFile(MeasurementFile):
     def stream(self, channels: Sequence[Channel], size: int = 0, tach: Channel | None = None,
                tach_level: float | None = None, start: int = 0, end: int | None = None) -> Iterator["ChannelBlock"]:
         from services.measurements import ChannelBlock
-        from services.recording import RecordingReader, kind_of
+        from schemas.recording import kind_of
+        from services.recording.reader import RecordingReader
 
         by_name = {c.name: c for c in channels}
         pulses: dict[str, list[int]] = {c.name: [] for c in channels}

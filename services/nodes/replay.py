@@ -26,7 +26,9 @@ from pydantic import Field, field_validator
 
 from schemas import keys
 from services.config import NodeConfig, add_config_argument, load
-from services.recording import ACCEL_ENCODING, ACCEL_PROTOBUF, RecordingError, RecordingReader, UnreadableRecording
+from schemas.recording import ACCEL_ENCODING, ACCEL_PROTOBUF
+from services.recording.errors import RecordingError, UnreadableRecording
+from services.recording.reader import RecordingReader
 from services.nodes.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
 from services.nodes.sensor import Pacer
 

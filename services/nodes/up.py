@@ -254,7 +254,7 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None, gearbo
             *(("--detector", config.detector) if config.detector is not None else ()),
             *geometry, *connect, **logged,
         ))
-        if config.record and _available("services.record"):
+        if config.record and _available("services.nodes.record"):
             recording = config.out / "gearmon.mcap"
             nodes.append(NodeProcess("record", "--out", recording, *connect, **logged))
             outputs.append(f"recording: {recording} (gearmon inspect {recording})")

@@ -233,7 +233,7 @@ def run(args: argparse.Namespace) -> int:
     stop = stop_event_on_signals()
     try:
         if args.mcap is not None:
-            from services.recording import RecordingError
+            from services.recording.errors import RecordingError
 
             try:
                 result = view_recording(args.mcap, config)

@@ -20,8 +20,8 @@ from services.viewer.sinks import Sinks, new_recording
 
 def view_recording(path: str | Path, config: ViewConfig, recording=None) -> ViewResult:
     """Log a recorded MCAP file through the same RerunView (no queue: nothing to keep up with)."""
-    from services.record import MONITOR_METADATA_PREFIX
-    from services.recording import RecordingReader
+    from schemas.recording import MONITOR_METADATA_PREFIX
+    from services.recording.reader import RecordingReader
 
     rec = recording if recording is not None else new_recording(config=config)
     sinks = Sinks(rec, config)

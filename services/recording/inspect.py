@@ -1,29 +1,20 @@
-"""Print what an MCAP recording holds: channels, message counts, time span, sample gaps, schemas,
-and what made it: the source of each gearbox (a simulator's configuration: crack, onset, noise,
-seed, speed, chunk, sample rate, model parameters, gearmon version).
-
-Reads the file front to back with the streaming reader, so a truncated recording (a killed
-recorder) is inspected as far as it is readable, and says so. For every acceleration channel the
-chunks' sample indices are checked: a gap is a chunk that starts after the previous one ended
-(samples missing), an overlap one that starts before (samples repeated).
-
-examples:
-  gearmon inspect run.mcap
-  gearmon inspect run.mcap --json
+"""What a recording holds (`gearmon inspect`; services/tools/inspect.py is the command):
+:func:`summarize` reads it front to back into a :class:`RecordingSummary` (channels, counts, time
+spans, the sample continuity of every acceleration channel, schemas, metadata, the sources of each
+gearbox) and :func:`render` writes that as the text the command prints.
 """
 
 from __future__ import annotations
 
 import json
-import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 from schemas import accel_chunk
-from services.continuity import IndexContinuity
-from services.record import SOURCE_METADATA_PREFIX
-from services.recording import RecordingError, RecordingReader, kind_of
+from schemas.recording import SOURCE_METADATA_PREFIX, kind_of
+from services.recording.continuity import IndexContinuity
+from services.recording.reader import RecordingReader
 
 MAX_GAPS_LISTED = 10
 
@@ -213,25 +204,3 @@ def _describe_source(source: dict) -> str:
         f"duration {'until stopped' if duration is None else f'{duration:g} s'}; "
         f"{len(parameters)} model parameters ({shown}{', ...' if parameters else ''})"
     )
-
-
-def configure(parser) -> None:
-    parser.add_argument("file", type=Path, metavar="FILE.mcap", help="the recording to inspect")
-    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-
-
-def run(args) -> int:
-    try:
-        summary = summarize(args.file)
-    except RecordingError as exc:
-        sys.stderr.write(f"gearmon inspect: error: {exc}\n")
-        return 2
-    if args.json:
-        print(json.dumps(asdict(summary), sort_keys=True))
-    else:
-        sys.stdout.write(render(summary))
-    if summary.truncated:  # summarised as far as readable, and the exit code says the file is damaged
-        sys.stderr.write(f"gearmon inspect: error: {args.file} is truncated ({summary.stop_reason}); the summary "
-                         f"covers what is readable, `gearmon recover` keeps every intact chunk\n")
-        return 2
-    return 0
