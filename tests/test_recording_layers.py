@@ -1,0 +1,65 @@
+"""The rules of the recording layer (services/recording/, the format in schemas/recording.py):
+
+- reading, inspecting, recovering and writing a recording load neither zenoh nor rerun nor the
+  simulator (a user inspecting a file needs no Zenoh; the recorder's pure parts are testable
+  without it); the format itself loads no mcap either;
+- the mcap writer's private parts are touched in one file only, services/recording/chunk_buffer.py.
+
+Each import is checked in a fresh interpreter (this one has imported everything already).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+RECORDING_MODULES = [
+    "services.recording.reader",
+    "services.recording.writer",
+    "services.recording.recover",
+    "services.recording.inspect",
+    "services.recording.recorder",
+    "services.tools.inspect",
+    "services.tools.recover",
+]
+
+
+def loaded_packages(module: str) -> set[str]:
+    """The top-level packages loaded by importing ``module`` in a fresh interpreter."""
+    code = (
+        "import importlib, json, sys; importlib.import_module(sys.argv[1]); "
+        "print(json.dumps(sorted({name.split('.')[0] for name in sys.modules})))"
+    )
+    out = subprocess.run([sys.executable, "-c", code, module], cwd=ROOT, capture_output=True, text=True, check=True)
+    return set(json.loads(out.stdout))
+
+
+@pytest.mark.parametrize("module", RECORDING_MODULES)
+def test_recording_modules_load_no_zenoh_rerun_or_model(module):
+    loaded = loaded_packages(module)
+    assert "mcap" in loaded  # the check sees what the module really imports
+    assert not loaded & {"zenoh", "rerun", "gearmodel"}, f"{module} loads {sorted(loaded & {'zenoh', 'rerun', 'gearmodel'})}"
+
+
+def test_recording_format_loads_no_mcap():
+    loaded = loaded_packages("schemas.recording")
+    assert "msgspec" in loaded
+    assert not loaded & {"mcap", "zenoh", "rerun", "gearmodel", "services"}
+
+
+def test_mcap_private_api_only_in_chunk_buffer():
+    private = re.compile(r"_Writer__|_chunk_builder|_ChunkBuilder")
+    users = sorted(
+        str(path.relative_to(ROOT))
+        for top in ("services", "schemas", "bench", "study")
+        for path in (ROOT / top).rglob("*.py")
+        if private.search(path.read_text(encoding="utf-8"))
+    )
+    assert users == ["services/recording/chunk_buffer.py"]
