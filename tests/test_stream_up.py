@@ -39,7 +39,7 @@ def test_up_prints_an_alarm_live_and_stops_cleanly_on_ctrl_c(tmp_path):
     alarms = [json.loads(x) for x in (out / "alarms.jsonl").read_text().splitlines()]
     assert alarms and alarms[0]["transition"] == "raised" and alarms[0]["window_start_s"] >= 2.0
     assert (out / "state" / "gb1.baseline.json").exists() and (out / "state" / "gb1.state.json").exists()
-    for module, name in (("record.py", "gearmon.mcap"), ("nodes/view.py", "gearmon.rrd")):
+    for module, name in (("nodes/record.py", "gearmon.mcap"), ("nodes/view.py", "gearmon.rrd")):
         if (ROOT / "services" / module).exists():
             assert (out / name).stat().st_size > 0, f"{name} missing"
             assert str(out / name) in stderr
