@@ -134,9 +134,9 @@ class RecordNode:
         self.sweep = 0.0  # when the gearboxes' status times are looked at next
         self.record_of = {keys.topic_of(selector): record for selector, record in QUERIED_METADATA}
         # The file is opened before connecting, so an unwritable --out fails at once.
-        self.recorder = Recorder(config, metadata=lambda: {RECORDING_METADATA: recording_metadata(config), **self.metadata})
+        self.recorder = Recorder(config, metadata=lambda: {RECORDING_METADATA: recording_metadata(config), **self.metadata},
+                                 losses=self.losses)
         self.recorder.writer(time.monotonic())
-        self.recorder.losses = self.losses
 
     def deliver(self, item: Received | StateReply) -> None:
         # Blocking here holds up zenoh's delivery to this session, which is what paces the

@@ -17,18 +17,22 @@ from schemas import keys
 from schemas.messages import SOURCE_ROLES
 from schemas.recording import kind_of
 from services import gearmon_version
-from services.recording.losses import LossWatch
 from services.recording.writer import Received, RecordingWriter
 
 if TYPE_CHECKING:
+    from services.recording.losses import LossWatch
     from services.nodes.record import RecordConfig
 
 
 class Recorder:
     """Writes received messages to a (possibly rotating) recording. Single-threaded: the caller
-    feeds it with :meth:`write` and :meth:`tick` from one loop; clocks are passed in."""
+    feeds it with :meth:`write` and :meth:`tick` from one loop; clocks are passed in.
 
-    def __init__(self, config: RecordConfig, metadata: Callable[[], dict[str, dict[str, str]]] = dict):
+    ``metadata`` gives the records each new file starts with; ``losses``, the account of what was
+    missing in the streams received (kept for the end-of-recording summary)."""
+
+    def __init__(self, config: RecordConfig, metadata: Callable[[], dict[str, dict[str, str]]] = dict,
+                 losses: LossWatch | None = None):
         self.config = config
         self._metadata = metadata
         self._index = 0
@@ -39,7 +43,7 @@ class Recorder:
         # The rotation thresholds, infinite when not rotating on that quantity.
         self._rotate_bytes = float("inf") if config.rotate_size is None else config.rotate_size * 1e6
         self._rotate_due = float("inf")  # monotonic time of the next rotation by time
-        self.losses: LossWatch | None = None  # what the node found missing in the accel streams
+        self.losses = losses
 
     def _path(self) -> Path:
         out = self.config.out
