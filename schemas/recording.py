@@ -64,6 +64,23 @@ def metadata_json(value: object) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"))
 
 
+def recording_record(
+    *, gearmon_version: str, keys: str, compression: str, chunk_size: int, flush_interval_s: float, started_unix_s: float
+) -> dict[str, str]:
+    """The :data:`RECORDING_METADATA` record: what wrote the file, what it subscribed to, how its
+    chunks are made, when it started, and what its two times mean."""
+    return {
+        "gearmon_version": gearmon_version,
+        "keys": keys,
+        "compression": compression,
+        "chunk_size": str(chunk_size),
+        "flush_interval_s": str(flush_interval_s),
+        "started_unix_s": f"{started_unix_s:.6f}",
+        "log_time": "receive time, ns since the Unix epoch",
+        "publish_time": "sensor time, ns since the stream start (status: receive time)",
+    }
+
+
 def monitor_state_record(key: str, text: str) -> tuple[str, dict[str, str]] | None:
     """The metadata record of one answer of gearmon/<gearbox>/state: its phase, baseline and the
     whole MonitorState as JSON; None for an answer that is not a state."""

@@ -11,11 +11,10 @@ from typing import Iterator
 
 from mcap.records import Channel, Footer, Header, Message, Metadata, Schema, Statistics
 from mcap.stream_reader import StreamReader
+from mcap.writer import MCAP0_MAGIC as MAGIC  # the 8 bytes every MCAP file starts with
 
 from schemas.recording import ChannelSpec, metadata_base_name
 from services.recording.errors import UnreadableRecording
-
-MAGIC = b"\x89MCAP0\r\n"
 
 
 def channel_spec_of(channel: Channel, schema: Schema | None) -> ChannelSpec:

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 
 from schemas import keys
 from schemas.messages import SOURCE_ROLES
-from schemas.recording import kind_of
+from schemas.recording import kind_of, recording_record
 from services import gearmon_version
 from services.recording.writer import Received, RecordingWriter
 
@@ -115,16 +115,11 @@ class Recorder:
 
 
 def recording_metadata(config: RecordConfig) -> dict[str, str]:
-    return {
-        "gearmon_version": gearmon_version(),
-        "keys": config.keys,
-        "compression": config.compression,
-        "chunk_size": str(config.chunk_size),
-        "flush_interval_s": str(config.flush_interval),
-        "started_unix_s": f"{time.time():.6f}",
-        "log_time": "receive time, ns since the Unix epoch",
-        "publish_time": "sensor time, ns since the stream start (status: receive time)",
-    }
+    """The gearmon.recording record of a file the recorder starts now with ``config``."""
+    return recording_record(
+        gearmon_version=gearmon_version(), keys=config.keys, compression=config.compression,
+        chunk_size=config.chunk_size, flush_interval_s=config.flush_interval, started_unix_s=time.time(),
+    )
 
 
 class PhaseWatch:
