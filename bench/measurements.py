@@ -82,7 +82,7 @@ def main() -> int:
     from diagnostics.baseline import Baseline
     from diagnostics.monitor import MonitorConfig
     from services.analyze import analyze, analyze_file
-    from services.config import FileSource
+    from services.settings import FileSource
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=5)

@@ -17,6 +17,7 @@ pattern such as ``gb-$*``, or the shell-style ``gb-*`` (converted to ``gb-$*``).
 from __future__ import annotations
 
 import re
+from functools import lru_cache
 
 ROOT = "gearmon"
 NODE_PREFIX = f"{ROOT}/node"
@@ -30,6 +31,7 @@ GEARBOX_ID_CHARS = r"[A-Za-z0-9_.\-]{1,64}"
 GEARBOX_ID_PATTERN = f"^{GEARBOX_ID_CHARS}$"
 _ID = re.compile(GEARBOX_ID_CHARS)
 _PATTERN = re.compile(r"\*\*|\*|[A-Za-z0-9_.\-$*]{1,64}")
+_LONE_DOLLAR = re.compile(r"\$(?!\*)")  # zenoh allows '$' only in '$*'
 # Gearbox ids that would collide with the key space of the nodes themselves.
 _RESERVED = {"node"}
 
@@ -49,16 +51,32 @@ def check_gearbox_id(gearbox: str) -> str:
     return gearbox
 
 
-def gearbox_pattern(pattern: str) -> str:
-    """Normalise a gearbox pattern to one zenoh key chunk: ``gb-*`` becomes ``gb-$*``."""
-    if not isinstance(pattern, str) or not _PATTERN.fullmatch(pattern):
+def check_gearbox_pattern(pattern: str) -> str:
+    """The one check of a gearbox pattern (a setting, a flag): ``pattern`` normalised to one zenoh
+    key chunk (``gb-*`` becomes ``gb-$*``, ``**`` becomes ``*``); ValueError when it is none."""
+    if not isinstance(pattern, str) or not _PATTERN.fullmatch(pattern) or _LONE_DOLLAR.search(pattern):
         raise ValueError(
             f"gearbox pattern {pattern!r} must be one key chunk: an id, '*', or an id with '*' wildcards"
         )
-    if pattern in ("*", "**"):
-        return "*"
-    # '$*' is zenoh's within-chunk wildcard; accept a bare '*' inside a chunk as the same thing.
-    return re.sub(r"(?<!\$)\*", "$*", pattern)
+    # '$*' is zenoh's within-chunk wildcard; accept a bare '*' inside a chunk as the same thing, once
+    # where several follow each other (zenoh refuses '$*$*'), and a chunk of nothing else as '*'.
+    chunk = re.sub(r"(\$\*)+", "$*", re.sub(r"(?<!\$)\*", "$*", pattern))
+    return "*" if chunk == "$*" else chunk
+
+
+def gearbox_matches(pattern: str, gearbox: str) -> bool:
+    """Whether the gearbox id ``gearbox`` is one that ``pattern`` (as check_gearbox_pattern takes it)
+    selects: what a zenoh subscriber on ``gearmon/<pattern>/...`` receives of that gearbox, decided
+    without zenoh (offline readers of a recording, a node choosing among the gearboxes it sees)."""
+    return _pattern_regex(pattern).fullmatch(gearbox) is not None
+
+
+@lru_cache(maxsize=256)
+def _pattern_regex(pattern: str) -> re.Pattern:
+    chunk = check_gearbox_pattern(pattern)
+    if chunk == "*":
+        return re.compile(r"[^/]+")
+    return re.compile(".*".join(re.escape(part) for part in chunk.split("$*")), re.DOTALL)
 
 
 def accel(gearbox: str) -> str:

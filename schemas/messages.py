@@ -154,6 +154,14 @@ class Alarm(Message):
         ..., description="'alarm' for a raised machine alarm, 'warning' for a cleared one (back in control)."
     )
 
+    def line(self) -> str:
+        """The alarm as one line a person reads (`gearmon up`, `gearmon analyze`, the viewer's log):
+        transition, gearbox, chart(feature), window and its sensor-time span, statistic, side, limits."""
+        lcl = "-" if self.lcl is None else f"{self.lcl:.5g}"
+        return (f"{self.transition.upper():8} {self.gearbox} {self.chart}({self.feature}) window {self.window_index} "
+                f"[{self.window_start_s:.3f}, {self.window_end_s:.3f}) s: {self.statistic:.5g} {self.direction} "
+                f"(limits {lcl} .. {self.ucl:.5g}, cl {self.cl:.5g})")
+
 
 # The counters the nodes publish in their status (a node may add others): named in the schema so
 # that a plotting tool offers them as fields.
@@ -248,7 +256,7 @@ class Source(Message):
     parameters: dict[str, Any] | None = Field(None, description="sim: the model's parameters (gearmodel.parameters.GearParameters as JSON).")
     realism: dict[str, Any] = Field(
         default_factory=dict,
-        description="sim: the simulator's realism options that differ from the paper's (services.realism.Realism "
+        description="sim: the simulator's realism options that differ from the paper's (services.settings.Realism "
                     "field names: crack_profile, antialias, speed_fluctuation, tach_offset, ...); empty: the paper's stream.",
     )
     file: str | None = Field(None, description="ingest: the measurement file published.")

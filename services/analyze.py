@@ -191,7 +191,7 @@ def analyze(
 
     from diagnostics.monitor import ConditionMonitor, MonitorConfig
 
-    wanted = zenoh.KeyExpr(keys.accel(keys.gearbox_pattern(gearbox_pattern)))
+    wanted = zenoh.KeyExpr(keys.accel(keys.check_gearbox_pattern(gearbox_pattern)))
     config = monitor_config if monitor_config is not None else MonitorConfig()
     baseline_of = baseline if callable(baseline) else (lambda gearbox: baseline)
     if config_for_rate is None:  # the given configuration at the recording's own rate, windows unchanged
@@ -249,7 +249,7 @@ def analyze(
 
 
 def analyze_file(source, monitor_config=None, baseline=None, on_alarm=None, on_feature=None, progress=None) -> Analysis:
-    """Analyse each channel of a measurement file (a services.config.FileSource, or
+    """Analyse each channel of a measurement file (a services.settings.FileSource, or
     an OpenedSource) as its own gearbox stream.
 
     ``monitor_config``: a MonitorConfig (set to the file's rate), or a callable gearbox ->
@@ -369,7 +369,7 @@ def summary_lines(analysis: Analysis) -> list[str]:
 
 
 def configure(parser) -> None:
-    from services.config import MonitorNodeConfig, default_help, features_help
+    from services.settings import MonitorNodeConfig, default_help, features_help
     from services.measurements.source import add_file_arguments
 
     add_file_arguments(parser, sample_rate=False)
@@ -404,7 +404,7 @@ def monitor_node(args):
     """The monitor settings of the flags (features, charts, learn, detector, geometry) as the
     monitor node takes them, or a UsageError."""
     from services.errors import UsageError
-    from services.config import MonitorNodeConfig
+    from services.settings import MonitorNodeConfig
 
     try:
         return MonitorNodeConfig(
@@ -440,7 +440,7 @@ def monitor_config_for(node, baseline, sample_rate: float | None, where: str):
 
 def load_baseline(path: Path, flag: str = "--baseline"):
     from services.errors import UsageError
-    from services.config import read_baseline
+    from services.settings import read_baseline
 
     try:
         return read_baseline(path)
@@ -539,7 +539,7 @@ def run(args) -> int:
         if file_only:
             raise UsageError(f"{' '.join(file_only)}: for measurement files; a recording carries its channels and tach")
         try:
-            keys.gearbox_pattern(args.gearbox or "*")
+            keys.check_gearbox_pattern(args.gearbox or "*")
         except ValueError as exc:
             raise UsageError(str(exc)) from None
         where = f"--baseline {args.baseline}"

@@ -48,7 +48,7 @@ from diagnostics.windows import INDEX_LIMIT, discontinuity
 from schemas import accel_chunk, keys
 from schemas.messages import SOURCE_ROLES, Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
 from schemas.geometry import add_geometry_arguments, add_tach_arguments
-from services.config import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
+from services.settings import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
 from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
 # Largest chunk accepted, in samples (about 32 s at 30.8 kHz): bounds what one message can allocate.

@@ -126,7 +126,7 @@ def test_every_gearbox_is_monitored_exactly_once(compose):
     assert len(patterns) == (1 if compose == "base" else 2) and gearboxes
     for gearbox in gearboxes:
         key = zenoh.KeyExpr(keys.accel(gearbox))
-        watching = [n for n, p in patterns.items() if zenoh.KeyExpr(keys.accel(keys.gearbox_pattern(p))).intersects(key)]
+        watching = [n for n, p in patterns.items() if zenoh.KeyExpr(keys.accel(keys.check_gearbox_pattern(p))).intersects(key)]
         assert len(watching) == 1, (gearbox, watching, patterns)
     assert len(set(patterns.values())) == len(patterns)
 

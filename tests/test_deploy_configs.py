@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from services.config import SECTIONS, load
+from services.settings import SECTIONS, load
 
 CONFIGS = Path(__file__).resolve().parents[1] / "deploy" / "config"
 

@@ -17,7 +17,7 @@ import pytest
 from schemas import keys
 from schemas.detector import DetectorPreset, load_detector
 from services import cli
-from services.config import MonitorNodeConfig, UpConfig
+from services.settings import MonitorNodeConfig, UpConfig
 from services.nodes.session import open_session, zenoh_config
 from services.nodes.up import NodeProcess, free_port, wait_for_port
 from study import detectors

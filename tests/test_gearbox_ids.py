@@ -49,8 +49,25 @@ def test_good_ids_pass(good):
 def test_patterns_are_matched_whole():
     for bad in ["gb-*\n", "*\n", "**\n"]:
         with pytest.raises(ValueError):
-            keys.gearbox_pattern(bad)
-    assert keys.gearbox_pattern("gb-*") == "gb-$*"
+            keys.check_gearbox_pattern(bad)
+    assert keys.check_gearbox_pattern("gb-*") == "gb-$*"
+
+
+PATTERNS = ["*", "**", "gb1", "gb-*", "gb-$*", "*-1", "g*b*1", "rig.acc_*", "a", "$*", "gb**", "gb-$*$*", "*$*"]
+IDS = ["gb1", "gb-1", "gb-", "gb-12", "xgb-1", "rig.acc_x", "rig.acc_", "a", "ab", "g-b-1", "gb1.acc"]
+
+
+@pytest.mark.parametrize("pattern", PATTERNS)
+def test_the_one_pattern_matcher_selects_what_a_zenoh_subscriber_receives(pattern):
+    # keys.gearbox_matches decides without zenoh (offline readers); zenoh's own key-expression
+    # intersection of the subscribed key with each gearbox's is the reference.
+    subscribed = zenoh.KeyExpr(keys.accel(keys.check_gearbox_pattern(pattern)))
+    for gearbox in IDS:
+        assert keys.gearbox_matches(pattern, gearbox) == subscribed.intersects(zenoh.KeyExpr(keys.accel(gearbox))), \
+            (pattern, gearbox)
+    for bad in ("a/b", "gb$1", "a$"):  # zenoh takes '$' only in '$*'
+        with pytest.raises(ValueError, match="gearbox pattern"):
+            keys.gearbox_matches(bad, "a")
 
 
 @pytest.mark.parametrize("command", ["sim", "monitor", "alarms", "up"])

@@ -73,7 +73,7 @@ def test_every_command_takes_the_same_geometry_flags(command):
 
 
 def test_monitor_flags_and_toml_keys_make_the_monitors_geometry(tmp_path):
-    from services.config import MonitorNodeConfig, load
+    from services.settings import MonitorNodeConfig, load
 
     parser, _ = build_parser("monitor")
     config = load(MonitorNodeConfig, parser.parse_args(FLAGS), "monitor")
@@ -102,7 +102,7 @@ def test_view_takes_the_geometry_for_its_spectrum(tmp_path):
 
 def test_a_detector_preset_carries_its_geometry_and_flags_override_it(tmp_path):
     from schemas.detector import DetectorPreset
-    from services.config import MonitorNodeConfig
+    from services.settings import MonitorNodeConfig
 
     preset = DetectorPreset(name="g", features=["std"], charts=[{"chart": "ewma"}], learn_windows=10, arl0=370,
                             teeth=20, shaft_hz=30.0, sample_rate=25_000.0, window=2500)
@@ -129,7 +129,7 @@ def _chunks(fs: float, n: int, chunk: int, seed: int = 0):
 def test_a_stream_at_a_rate_that_is_no_multiple_of_the_speed_gets_whole_sample_windows():
     """25 kHz at 23.7 Hz: 1 054.85 samples per revolution; the monitor resolves its window at the
     stream's own rate (two revolutions, 2 110 samples) and windows it as any other stream."""
-    from services.config import MonitorNodeConfig
+    from services.settings import MonitorNodeConfig
     from services.monitor import GearboxStream
     from diagnostics.monitor import ConditionMonitor
 
@@ -147,7 +147,7 @@ def test_a_stream_at_a_rate_that_is_no_multiple_of_the_speed_gets_whole_sample_w
 
 
 def test_a_stream_whose_rate_contradicts_the_set_rate_is_refused_as_a_sensor_fault():
-    from services.config import MonitorNodeConfig
+    from services.settings import MonitorNodeConfig
     from services.monitor import GearboxStream
     from diagnostics.monitor import ConditionMonitor
 

@@ -54,7 +54,7 @@ def essentials(alarms) -> list[tuple]:
 def test_ingest_to_monitor_raises_the_alarms_analyze_finds(tmp_path):
     from diagnostics.monitor import MonitorConfig
     from services.analyze import analyze_file
-    from services.config import FileSource
+    from services.settings import FileSource
 
     healthy = 40 * WINDOW
     x = rig(healthy, 25 * WINDOW, seed=3)
@@ -78,7 +78,7 @@ def test_ingest_to_monitor_raises_the_alarms_analyze_finds(tmp_path):
     try:
         with open_session(zenoh_config(mode="router", listen=[router])), \
                 open_session(zenoh_config(connect=[router])) as session:
-            alarms = Alarms(session, keys.gearbox_pattern("bench_rig.*"))
+            alarms = Alarms(session, keys.check_gearbox_pattern("bench_rig.*"))
             monitor = NodeProcess("monitor", "--connect", router, "--gearbox", "bench_rig.*", "--baseline", saved,
                                   "--window", WINDOW, "--state-dir", tmp_path / "state")
             nodes.append(monitor)

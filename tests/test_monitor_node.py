@@ -13,7 +13,7 @@ import pytest
 import zenoh
 
 from schemas import accel_chunk, keys
-from services.config import MonitorNodeConfig
+from services.settings import MonitorNodeConfig
 from services.monitor import MonitorNode
 from services.nodes.session import open_session, zenoh_config
 from services.nodes.up import free_port

@@ -23,7 +23,7 @@ import zenoh
 from diagnostics.monitor import AlarmEvent, ChartEvent, ConditionMonitor
 from schemas import accel_chunk
 from schemas.messages import ChartPoint, NodeStatus
-from services.config import MonitorNodeConfig
+from services.settings import MonitorNodeConfig
 from test_reliability_harness import Node, Traffic, client_config, free_port, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 

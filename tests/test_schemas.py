@@ -70,6 +70,18 @@ def test_alarm_json_validates_against_schema_file_and_round_trips():
         jsonschema.validate(bad, json.loads((JSON_DIR / "alarm.schema.json").read_text()))
 
 
+def test_an_alarm_reads_as_one_line():
+    raised = Alarm(
+        gearbox="gb1", chart="ewma", feature="std", window_index=110, window_start_s=10.0, window_end_s=10.0909,
+        statistic=0.0796194, cl=0.0784053, ucl=0.0788821, lcl=0.0779291, direction="above", transition="raised",
+        severity="alarm",
+    )
+    assert raised.line() == ("RAISED   gb1 ewma(std) window 110 [10.000, 10.091) s: 0.079619 above "
+                             "(limits 0.077929 .. 0.078882, cl 0.078405)")
+    upper_only = raised.model_copy(update={"lcl": None, "transition": "cleared", "chart": "cusum", "severity": "warning"})
+    assert upper_only.line().startswith("CLEARED  gb1 cusum(std) window 110") and "(limits - .. 0.078882" in upper_only.line()
+
+
 def test_unknown_schema_version_is_rejected():
     with pytest.raises(ValueError, match="schema_version"):
         MESSAGES["alarm"].model_validate({"schema_version": SCHEMA_VERSION + 1})
@@ -140,11 +152,11 @@ def test_keys_are_defined_once_and_patterns_normalise():
     assert keys.chart("gb1", "ewma") == "gearmon/gb1/chart/ewma"
     assert keys.state("gb1") == "gearmon/gb1/state"
     assert keys.gearbox_of("gearmon/gb7/alarm") == "gb7" and keys.topic_of("gearmon/gb7/chart/x") == "chart"
-    assert keys.gearbox_pattern("gb-*") == "gb-$*"
-    assert keys.gearbox_pattern("gb-$*") == "gb-$*"
-    assert keys.gearbox_pattern("*") == "*"
+    assert keys.check_gearbox_pattern("gb-*") == "gb-$*"
+    assert keys.check_gearbox_pattern("gb-$*") == "gb-$*"
+    assert keys.check_gearbox_pattern("*") == "*"
     with pytest.raises(ValueError, match="gearbox pattern"):
-        keys.gearbox_pattern("a/b")
+        keys.check_gearbox_pattern("a/b")
     with pytest.raises(ValueError, match="gearbox id"):
         keys.check_gearbox_id("gb 1")
     with pytest.raises(ValueError, match="gearbox id"):

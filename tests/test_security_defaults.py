@@ -12,7 +12,7 @@ import json
 
 import pytest
 
-from services.config import AlarmsConfig, MonitorNodeConfig, NodeConfig, RouterConfig, SimConfig
+from services.settings import AlarmsConfig, MonitorNodeConfig, NodeConfig, RouterConfig, SimConfig
 from test_reliability_harness import Listener, Node, connected_to, listeners, netns_available, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 

@@ -40,7 +40,7 @@ def one_run(params, crack, onset_index, total, noise_var=0.001, seed=0, **realis
 @pytest.mark.parametrize("realism", [{}, "everything"])
 def test_chunks_from_model_blocks_equal_one_long_run_to_the_bit(chunk, onset_index, total, realism):
     if realism == "everything":  # every realism option of `gearmon sim`, as the node builds them
-        from services.realism import Realism
+        from services.settings import Realism
 
         realism = Realism(crack_profile="smooth", antialias=9000.0, speed_fluctuation=0.5, fluctuation_hz=3.0,
                           tach_offset=2.5, tach_jitter=1.0, noise_colour="band").gearbox_options()
@@ -91,7 +91,7 @@ def test_the_sim_process_publishes_the_samples_of_one_long_run(tmp_path):
 
 
 def test_the_source_record_names_the_realism_options_that_differ_from_the_papers():
-    from services.config import SimConfig
+    from services.settings import SimConfig
     from services.nodes.sim import source
 
     gb = Gearbox(QUICK)

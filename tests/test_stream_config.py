@@ -7,7 +7,7 @@ import pytest
 
 from services.cli import build_parser
 from services.errors import UsageError
-from services.config import MonitorNodeConfig, SimConfig, load
+from services.settings import MonitorNodeConfig, SimConfig, load
 from services.nodes.session import zenoh_config
 
 

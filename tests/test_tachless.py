@@ -307,7 +307,7 @@ def test_analyze_of_a_recording_without_a_tach_derives_it_for_the_synchronous_fe
 @pytest.mark.parametrize("command", ["monitor", "analyze"])
 def test_monitor_and_analyze_take_the_tach_flags(command):
     from services.cli import build_parser
-    from services.config import MonitorNodeConfig, load
+    from services.settings import MonitorNodeConfig, load
 
     parser, _ = build_parser(command)
     args = parser.parse_args((["run.mcap"] if command == "analyze" else [])
@@ -330,7 +330,7 @@ def test_the_monitor_node_derives_the_tach_of_a_stream_without_one(tmp_path):
     from gearmodel.parameters import GearParameters
     from schemas import accel_chunk, keys
     from schemas.messages import NodeStatus
-    from services.config import MonitorNodeConfig
+    from services.settings import MonitorNodeConfig
     from services.monitor import MonitorNode
     from services.nodes.session import open_session, zenoh_config
     from services.nodes.up import free_port

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from schemas import keys
-from services.config import FileSource
+from services.settings import FileSource
 from services.measurements import BLOCK_SAMPLES, Channel, MeasurementError, MeasurementFile, id_part, open_measurement, stream
 
 

@@ -15,7 +15,7 @@ from pydantic import ValidationError
 
 from schemas import keys
 from schemas.messages import Alarm
-from services.config import AlarmsConfig, add_config_argument, default_help, load
+from services.settings import AlarmsConfig, add_config_argument, default_help, load
 from services.nodes.logs import CurrentStdout
 from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 

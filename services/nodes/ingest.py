@@ -29,7 +29,7 @@ import math
 import sys
 import threading
 
-from services.config import IngestConfig, add_config_argument, default_help, load
+from services.settings import IngestConfig, add_config_argument, default_help, load
 from services.measurements import MeasurementError
 from services.nodes.sensor import Pacer
 from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
@@ -44,7 +44,7 @@ def configure(parser) -> None:
     parser.add_argument("--speed", default=None, metavar="{1,N,max}",
                         help="multiple of real time, or 'max' for as fast as possible (default: 1)")
     parser.add_argument("--chunk", type=int, default=None, metavar="SAMPLES",
-                        help="samples per published chunk (default: 10 ms of samples)")
+                        help=default_help(IngestConfig, "chunk", "samples per published chunk"))
     parser.add_argument("--teeth", type=int, default=None, metavar="N",
                         help="pinion teeth of the rig, recorded in the source record (the monitor takes its own)")
     parser.add_argument("--shaft-hz", type=float, default=None, metavar="F",

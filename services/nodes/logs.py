@@ -23,8 +23,8 @@ import sys
 import threading
 import time
 
-LEVELS = ("error", "warn", "info", "debug", "trace")
-DEFAULT_LEVEL = "info"
+from services.settings.fields import DEFAULT_LEVEL, LEVELS
+
 _RANK = {name: i for i, name in enumerate(LEVELS)}
 # Zenoh's info lines are its start-up chatter (its id, every locator): shown from debug on.
 _ZENOH_LEVEL = {"error": "error", "warn": "warn", "info": "warn", "debug": "debug", "trace": "trace"}
@@ -105,7 +105,7 @@ class StampedStream(io.TextIOBase):
 def configure(level: str = DEFAULT_LEVEL) -> None:
     """Time-stamp and filter this process's stderr at ``level``, set Python's logging to it and
     Zenoh's log to start at the matching level (start_zenoh_log). Called once a node's settings
-    are known (services.config.load); again with another level, it changes the level. Only in the
+    are known (services.settings.load); again with another level, it changes the level. Only in the
 `gearmon` command itself (for_command_line)."""
     global _configured
     if level not in _RANK:

@@ -46,7 +46,7 @@ from pydantic import Field, field_validator, model_validator
 
 from schemas import keys
 from schemas.recording import QUERIED_METADATA, QUERY_ERROR_PREFIX, RECORDING_METADATA
-from services.config import NodeConfig, add_config_argument, default_help, load
+from services.settings import NodeConfig, add_config_argument, default_help, load
 from services.errors import UsageError
 from services.nodes.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
 from services.recording.errors import RecordingError

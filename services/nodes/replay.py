@@ -15,21 +15,19 @@ that publishes its own on the same keys. A truncated recording replays as far as
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
 from pathlib import Path
 
 import zenoh
-from pydantic import Field, field_validator
 
 from schemas import keys
-from services.config import NodeConfig, add_config_argument, load
+from services.settings import ReplayConfig, add_config_argument, load
 from schemas.recording import ACCEL_ENCODING, ACCEL_PROTOBUF
 from services.recording.errors import RecordingError, UnreadableRecording
 from services.recording.reader import RecordingReader
-from services.nodes.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
+from services.nodes.session import add_session_arguments, key_expression, node_id, session_or_open, stop_event_on_signals
 from services.nodes.sensor import Pacer
 
 # The Zenoh encoding of a recorded channel's messages (the reader gives them in their wire form:
@@ -39,19 +37,6 @@ ZENOH_ENCODING = {
     ACCEL_ENCODING: zenoh.Encoding.APPLICATION_OCTET_STREAM,
     ACCEL_PROTOBUF[0]: zenoh.Encoding.APPLICATION_OCTET_STREAM,
 }
-
-
-class ReplayConfig(NodeConfig):
-    file: Path
-    speed: float = Field(1.0, gt=0.0, description="multiple of the recorded pace; inf = as fast as possible")
-    keys: list[str] = Field(default_factory=list, description="key expressions to replay; empty = all")
-    loop: bool = Field(False, description="start again at the end, until stopped")
-    linger: float = Field(0.5, ge=0.0, description="seconds to wait after the last message before closing")
-
-    @field_validator("speed", mode="before")
-    @classmethod
-    def _speed(cls, v):
-        return math.inf if isinstance(v, str) and v.strip().lower() == "max" else v
 
 
 class KeyFilter:
@@ -80,7 +65,7 @@ def main(config: ReplayConfig, stop: threading.Event | None = None, session=None
     wanted = KeyFilter(config.keys)
     RecordingReader(config.file)  # fail fast on an unreadable file, before connecting
 
-    def replay(session) -> dict[str, int]:
+    with session_or_open(session, config.zenoh()) as session:
         publishers: dict[str, zenoh.Publisher] = {}
         counters = {"published": 0, "passes": 0, "skipped": 0, "late": 0}
         # A producer like the simulator: liveliness subscribers notice when it dies.
@@ -122,11 +107,6 @@ def main(config: ReplayConfig, stop: threading.Event | None = None, session=None
                 publisher.undeclare()
             token.undeclare()
         return counters
-
-    if session is not None:
-        return replay(session)
-    with open_session(config.zenoh()) as own:
-        return replay(own)
 
 
 def configure(parser) -> None:

@@ -11,7 +11,7 @@ import json
 import sys
 import threading
 
-from services.config import RouterConfig, add_config_argument, load
+from services.settings import RouterConfig, add_config_argument, load
 from services.nodes.session import open_session, stop_event_on_signals
 
 

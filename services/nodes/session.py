@@ -26,8 +26,8 @@ import zenoh
 
 from services.errors import UsageError
 from services.nodes.logs import start_zenoh_log
+from services.settings.fields import DEFAULT_CONNECT
 
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 _RUST_LOCATION = re.compile(r"\s+at /\S+\.rs:\d+\.?")
 _JSON5_MESSAGE = re.compile(r'msg: "(.*?)"')
 
@@ -243,6 +243,18 @@ def open_session(config: zenoh.Config, drain_timeout: float = 5.0) -> Iterator[z
                 drain(session, drain_timeout)
         finally:
             session.close()
+
+
+@contextlib.contextmanager
+def session_or_open(session: zenoh.Session | None, config: zenoh.Config) -> Iterator[zenoh.Session]:
+    """``session`` if one is given (a caller's, left open), else one opened with ``config`` for the
+    ``with`` block and closed after it (:func:`open_session`): a node's ``main`` runs in a test's
+    session or in its own."""
+    if session is not None:
+        yield session
+        return
+    with open_session(config) as own:
+        yield own
 
 
 def node_id(role: str) -> str:

@@ -26,8 +26,7 @@ import numpy as np
 
 from schemas.messages import Source
 from services import gearmon_version
-from services.config import SimConfig, add_config_argument, default_help, load
-from services.realism import Realism
+from services.settings import Realism, SimConfig, add_config_argument, add_realism_arguments, default_help, load
 from services.nodes.sensor import Pacer, SensorPublisher
 from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
@@ -45,12 +44,10 @@ def configure(parser) -> None:
     parser.add_argument("--speed", default=None, metavar="{1,N,max}",
                         help="multiple of real time, or 'max' for as fast as possible (default: 1)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help="sensor seconds to publish, then exit (default: until Ctrl-C)")
+                        help=default_help(SimConfig, "duration", "sensor seconds to publish, then exit"))
     parser.add_argument("--chunk", type=int, default=None, metavar="SAMPLES",
                         help=default_help(SimConfig, "chunk", "samples per published chunk"))
-    from services.realism import add_arguments
-
-    add_arguments(parser, with_defaults=False)
+    add_realism_arguments(parser, with_defaults=False)
     add_session_arguments(parser)
     add_config_argument(parser)
 

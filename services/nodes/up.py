@@ -18,7 +18,6 @@ recording and the viewer file under --out.
 from __future__ import annotations
 
 import importlib.util
-import json
 import math
 import signal
 import socket
@@ -29,7 +28,7 @@ import time
 from pathlib import Path
 
 from schemas import keys
-from services.config import UpConfig, add_log_level_argument, default_help
+from services.settings import UpConfig, add_log_level_argument, default_help
 from services.nodes.logs import CurrentStdout, unstamped
 
 
@@ -199,14 +198,15 @@ def _available(module: str) -> bool:
 
 
 def _alarm_line(text: str) -> str:
-    """One alarm JSON line as a readable line; the text itself if it is not an alarm."""
+    """One line the alarms node printed (an Alarm as JSON) as a person reads it; the text itself if
+    it is no alarm."""
+    from pydantic import ValidationError
+
+    from schemas.messages import Alarm
+
     try:
-        a = json.loads(text)
-        lcl = "-" if a.get("lcl") is None else f"{a['lcl']:.5g}"
-        return (f"{a['transition'].upper():8} {a['gearbox']} {a['chart']}({a['feature']}) window {a['window_index']} "
-                f"[{a['window_start_s']:.3f}, {a['window_end_s']:.3f}) s: {a['statistic']:.5g} {a['direction']} "
-                f"(limits {lcl} .. {a['ucl']:.5g}, cl {a['cl']:.5g})")
-    except (ValueError, KeyError, TypeError):
+        return Alarm.model_validate_json(text).line()
+    except ValidationError:
         return text
 
 
@@ -333,7 +333,7 @@ def main(config: UpConfig, stop: threading.Event | None = None, out=None, gearbo
 
 def run(args) -> int:
     from services.errors import UsageError
-    from services.config import load
+    from services.settings import load
     from services.nodes.session import stop_event_on_signals
 
     if args.duration == 0:
@@ -369,7 +369,7 @@ def file_gearboxes(config: UpConfig) -> list[str]:
     before any node starts."""
     from services.errors import UsageError
     from services.measurements import MeasurementError
-    from services.config import FileSource
+    from services.settings import FileSource
     from services.measurements.source import open_source
 
     try:

@@ -150,7 +150,7 @@ def _query_state(session, timeout: float):
 
 def configure(parser: argparse.ArgumentParser) -> None:
     from schemas.geometry import add_geometry_arguments
-    from services.config import STREAM_RATE_HELP, add_config_argument, default_help
+    from services.settings import STREAM_RATE_HELP, add_config_argument, default_help
     from services.nodes.session import add_session_arguments
 
     parser.add_argument(
@@ -195,7 +195,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> ViewConfig:
-    from services.config import load
+    from services.settings import load
 
     rerun_urls = [c for c in (args.connect or []) if "://" in c]
     zenoh_endpoints = [c for c in (args.connect or []) if "://" not in c]

@@ -36,9 +36,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="newmark: time stepping (default); periodic: the stationary periodic solution, repeated",
     )  # fmt: skip
     parser.add_argument("--out", required=True, help="output .npz file")
-    from services.realism import add_arguments
+    from services.settings import add_realism_arguments
 
-    add_arguments(parser)
+    add_realism_arguments(parser)
 
 
 def _check(args: argparse.Namespace):
@@ -52,9 +52,9 @@ def _check(args: argparse.Namespace):
         raise UsageError(f"--noise-var must be >= 0, got {args.noise_var}")
     if args.dof not in DOFS:
         raise UsageError(f"--dof must be one of {', '.join(DOFS)}, got {args.dof!r}")
-    from services.realism import from_args
+    from services.settings import realism_from_args
 
-    realism = from_args(args)
+    realism = realism_from_args(args)
     if args.method == "periodic" and realism.speed_fluctuation:
         raise UsageError("--method periodic is for constant speed: it cannot take --speed-fluctuation")
     try:

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator, model_validator
 
 from schemas import keys
 from schemas.geometry import GeometrySettings
-from services.config import NodeConfig
+from services.settings import Fallback, NodeConfig
 
 # When the view only writes a file (no viewer waiting for the latest data), it sends the envelope
 # and lets Rerun's batcher collect rows in large chunks: fewer, bigger chunks make a much smaller
@@ -32,8 +32,8 @@ class ViewConfig(NodeConfig, GeometrySettings):
     web_port: int = Field(9090, ge=0, le=65535)
     grpc_port: int = Field(9876, ge=0, le=65535)
     envelope: int = Field(50, ge=1, description="samples per min/max point of the raw trace")
-    spectrum_window: int | None = Field(
-        None, ge=16, description="samples in the spectrum's FFT (default the geometry's window)"
+    spectrum_window: Annotated[int | None, Fallback("the geometry's window")] = Field(
+        None, ge=16, description="samples in the spectrum's FFT"
     )
     spectrum_period: float = Field(0.5, gt=0.0, description="sensor seconds between spectra")
     harmonics: int = Field(4, ge=1, description="mesh harmonics marked in the spectrum")
@@ -54,7 +54,7 @@ class ViewConfig(NodeConfig, GeometrySettings):
     @field_validator("gearbox")
     @classmethod
     def _pattern(cls, v: str) -> str:
-        return keys.gearbox_pattern(v)
+        return keys.check_gearbox_pattern(v)
 
     @model_validator(mode="after")
     def _sidebands_between_harmonics(self) -> "ViewConfig":

@@ -1,4 +1,5 @@
-"""The simulator's realism options, one set of flags for `gearmon simulate` and `gearmon sim`.
+"""The simulator's realism options, one set of flags for `gearmon simulate` and `gearmon sim` (whose
+TOML table takes them by the same names).
 
 Each flag maps to a Gearbox argument (gearmodel.gearbox, gearmodel.measurement); none given is the
 paper's stream to the bit. docs/model.md (Realism beyond the paper) says what each one models.
@@ -10,6 +11,8 @@ import argparse
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from services.settings.fields import shown
 
 FLAGS = ("crack_profile", "antialias", "antialias_order", "oversample", "speed_fluctuation", "fluctuation_hz",
          "tach_offset", "tach_jitter", "noise_colour")
@@ -65,7 +68,7 @@ class Realism(BaseModel):
         return self.model_dump(exclude_defaults=True)
 
 
-def add_arguments(parser: argparse.ArgumentParser, with_defaults: bool = True) -> None:
+def add_realism_arguments(parser: argparse.ArgumentParser, with_defaults: bool = True) -> None:
     """The realism flags. ``with_defaults=False`` leaves every default None (a config file may fill it)."""
     group = parser.add_argument_group("realism (beyond the paper; none given: the paper's stream)")
     fields = Realism.model_fields
@@ -74,8 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser, with_defaults: bool = True) -
         return fields[name].default if with_defaults else None
 
     def text(name, extra=""):
-        d = fields[name].default
-        return f"{fields[name].description}{extra} (default: {'none' if d is None else d})"
+        return f"{fields[name].description}{extra} (default: {shown(fields[name].default)})"
 
     group.add_argument("--crack-profile", choices=("step", "smooth"), default=default("crack_profile"),
                        help=text("crack_profile", "; --crack is the largest fractional loss of k_e in both"))
@@ -97,7 +99,7 @@ def add_arguments(parser: argparse.ArgumentParser, with_defaults: bool = True) -
                        help=text("noise_colour", ": pink 1/f, or band 2-5 kHz, of the same variance"))
 
 
-def from_args(args: argparse.Namespace) -> Realism:
+def realism_from_args(args: argparse.Namespace) -> Realism:
     """The options of parsed flags; UsageError (one line) when they cannot hold."""
     from pydantic import ValidationError
 

@@ -1,0 +1,136 @@
+"""Settings of `gearmon monitor` (and what `gearmon analyze` shares with it): which gearboxes, the
+phase I or a saved baseline, a detector preset, features and charts, the gear geometry and tach,
+where the state is saved; how they resolve into one diagnostics.monitor.MonitorConfig."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field, ValidationError, model_validator
+
+from schemas.geometry import Geometry, GeometrySettings, TachSettings, window_samples
+from services.settings.fields import DetectorFile, Fallback, GearboxPattern
+from services.settings.node import NodeConfig
+
+STREAM_RATE_HELP = "the stream's sample rate in Hz, refusing any other (default: the rate its chunks carry)"
+
+
+def monitor_default(field: str):
+    """The default of a diagnostics.monitor.MonitorConfig field, as a flag names it (charts by kind)."""
+    from diagnostics.monitor import MonitorConfig
+
+    value = MonitorConfig.model_fields[field].get_default(call_default_factory=True)
+    return [spec.chart for spec in value] if field == "charts" else value
+
+
+class MonitorNodeConfig(NodeConfig, GeometrySettings, TachSettings):
+    gearbox: GearboxPattern = Field("*", description="gearbox id or pattern (gb-*, *)")
+    learn: Annotated[int | None, Fallback(lambda: monitor_default("learn_windows"))] = Field(
+        None, ge=2, description="phase I windows when no baseline is given")
+    baseline: Path | None = Field(None, description="baseline JSON file; skips phase I")
+    features: Annotated[list[str] | None, Fallback(lambda: monitor_default("features"))] = Field(
+        None, description="features per window")
+    charts: Annotated[list[str] | None, Fallback(lambda: monitor_default("charts"))] = Field(
+        None, description="chart kinds")
+    detector: DetectorFile = Field(
+        None, description="a detector preset (schemas/json/detector.schema.json); the fields above override it"
+    )
+    diagnostics: dict = Field(
+        default_factory=dict,
+        description="a full diagnostics.monitor.MonitorConfig (chart parameters...); the fields above override it",
+    )
+    state_dir: Path | None = Field(Path("state"), description="where baselines and chart states are saved")
+    status_period: float = Field(1.0, gt=0.0)
+    save_period: float = Field(5.0, gt=0.0, description="wall seconds between state saves")
+    stale_after: float = Field(3.0, gt=0.0, description="wall seconds without accel from a gearbox before its sensor fault 'stale'")
+    max_gearboxes: int = Field(256, ge=1, description="gearboxes watched at once; data of more is refused and counted")
+    evict_after: float = Field(
+        60.0, gt=0.0, description="wall seconds without accel after which a gearbox may be dropped: at once if it "
+        "never made a window, else when a new gearbox needs its place",
+    )
+
+    @model_validator(mode="after")
+    def _learn_or_baseline(self):
+        if self.learn is not None and self.baseline is not None:
+            raise ValueError("give either learn or baseline, not both")
+        if self.baseline is not None:
+            read_baseline(self.baseline)  # one line saying what is wrong with the file
+        config = self.monitor_config()  # the diagnostics settings must make a valid monitor
+        if self.baseline is not None:
+            from diagnostics.errors import GeometryError
+
+            try:
+                self.load_baseline().check_geometry(config.geometry)
+            except GeometryError as exc:
+                raise ValueError(f"baseline file {self.baseline}: {exc}") from None
+        return self
+
+    def load_baseline(self):
+        """The --baseline file as a diagnostics.baseline.Baseline (None without one); a ValueError
+        naming the file when it is no baseline."""
+        return None if self.baseline is None else read_baseline(self.baseline)
+
+    def monitor_config(self, sample_rate: float | None = None, base: Geometry | None = None):
+        """The diagnostics.monitor.MonitorConfig of every gearbox this node watches; ``sample_rate``:
+        the stream's own (when the settings do not fix it), ``base``: a baseline's geometry (default:
+        the --baseline file's, so that a baseline brings the geometry it was learned with)."""
+        from diagnostics.monitor import MonitorConfig
+
+        if base is None and self.baseline is not None:
+            base = self.load_baseline().geometry
+
+        data = dict(self.diagnostics)
+        if self.detector is not None:
+            from schemas.detector import load_detector
+
+            data.update(load_detector(self.detector).monitor_fields())
+        data = resolve_geometry(self, data, sample_rate, base)
+        data.update(self.tach_given)
+        if self.features is not None:
+            data["features"] = self.features
+        if self.charts is not None:
+            data["charts"] = [{"chart": name} for name in self.charts]
+        if self.learn is not None:
+            data["learn_windows"] = self.learn
+        return MonitorConfig.model_validate(data)
+
+
+def resolve_geometry(settings: GeometrySettings, data: dict, sample_rate: float | None = None,
+                     base: Geometry | None = None) -> dict:
+    """``data`` (MonitorConfig fields: a detector preset's, a [monitor.diagnostics] table's) with its
+    geometry resolved: ``settings`` (the flags and TOML keys), then ``sample_rate`` (the stream's or
+    file's own), then the geometry fields of ``data``, then ``base`` (a baseline's), then the paper's rig."""
+    data = dict(data)
+    spr = data.pop("samples_per_revolution", None)
+    revolutions = data.pop("revolutions", None)
+    if revolutions is not None and spr is not None:
+        data["window"] = window_samples(float(revolutions), float(spr), 1.0)
+        revolutions = None
+    inner = GeometrySettings(
+        sample_rate=data.get("sample_rate"), teeth=data.get("teeth"), shaft_hz=data.get("shaft_hz"),
+        window=data.get("window"), window_revs=revolutions,
+    ).geometry(base=base)
+    geometry = settings.geometry(base=inner, sample_rate=sample_rate)
+    return {**data, **geometry.model_dump()}
+
+
+def read_baseline(path: Path):
+    """The diagnostics.baseline.Baseline in a JSON file; ValueError with one line saying what is wrong."""
+    from diagnostics.baseline import Baseline
+
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read baseline file {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"baseline file {path} is not text (a JSON baseline, schemas/json/baseline.schema.json)") from None
+    if not text.strip():
+        raise ValueError(f"baseline file {path} is empty")
+    try:
+        return Baseline.model_validate_json(text)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        raise ValueError(f"baseline file {path} is not a baseline ({where + ': ' if where else ''}"
+                         f"{err['msg']}; schemas/json/baseline.schema.json)") from None
