@@ -13,6 +13,8 @@ from pydantic import ValidationError
 
 from schemas import keys
 from schemas.messages import MonitorState
+from schemas.recording import MONITOR_METADATA_PREFIX
+from services.recording.reader import RecordingReader
 from services.viewer.config import ViewConfig
 from services.viewer.rerun_view import RerunView, ViewResult
 from services.viewer.sinks import Sinks, new_recording
@@ -20,9 +22,6 @@ from services.viewer.sinks import Sinks, new_recording
 
 def view_recording(path: str | Path, config: ViewConfig, recording=None) -> ViewResult:
     """Log a recorded MCAP file through the same RerunView (no queue: nothing to keep up with)."""
-    from schemas.recording import MONITOR_METADATA_PREFIX
-    from services.recording.reader import RecordingReader
-
     rec = recording if recording is not None else new_recording(config=config)
     sinks = Sinks(rec, config)
     view = RerunView(rec, config)
