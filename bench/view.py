@@ -30,7 +30,7 @@ import rerun as rr
 from schemas import accel_chunk
 from schemas.geometry import PAPER_SAMPLE_RATE, PAPER_WINDOW
 from schemas.messages import ChartPoint, FeatureSample, Tach
-from services.viewer.config import ViewConfig
+from services.settings import ViewConfig
 from services.viewer.entities import SENSOR_TIME
 from services.viewer.inbox import Inbox
 from services.viewer.rerun_view import RerunView

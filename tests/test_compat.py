@@ -116,7 +116,7 @@ def test_recover_copies_either_and_names_each_metadata_record_once(which, rewrit
 @pytest.mark.parametrize("which", ["old", "new"])
 def test_the_viewer_shows_either(which, rewritten, tmp_path):
     from rrd import recorded_rows
-    from services.viewer.config import ViewConfig
+    from services.settings import ViewConfig
     from services.viewer.offline import view_recording
 
     path = OLD if which == "old" else rewritten

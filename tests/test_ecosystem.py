@@ -296,7 +296,7 @@ def test_view_save_writes_few_large_chunks(recording, tmp_path):
     smaller .rrd than the same view batched for a live viewer, with every row kept."""
     from rerun.chunk import RrdReader
 
-    from services.viewer.config import ViewConfig
+    from services.settings import ViewConfig
     from services.viewer.offline import view_recording
     from services.viewer.sinks import new_recording
 

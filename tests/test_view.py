@@ -18,7 +18,7 @@ from diagnostics.spectrum import mesh_spectrum
 from schemas import accel_chunk
 from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, Tach
 from rrd import recorded_rows
-from services.viewer.config import ViewConfig
+from services.settings import ViewConfig
 from services.viewer.entities import GearboxPaths
 from services.viewer.envelope import EnvelopeDecimator
 from services.viewer.inbox import Inbox

@@ -36,7 +36,7 @@ from schemas import keys
 from schemas.messages import MonitorState, NodeStatus
 from services.errors import UsageError
 from services.nodes.session import node_id, open_session, stop_event_on_signals
-from services.viewer.config import ViewConfig
+from services.settings import ViewConfig
 from services.viewer.inbox import LANES, Inbox, lane_of
 from services.viewer.offline import view_recording
 from services.viewer.rerun_view import RerunView, ViewResult

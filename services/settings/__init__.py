@@ -16,6 +16,7 @@ setting left None that something else fills says what in its :class:`Fallback`).
     services/settings/realism.py   the simulator's realism options and their flags
     services/settings/monitor.py   the monitor (and what analyze shares with it)
     services/settings/up.py        `gearmon up`
+    services/settings/view.py      `gearmon view`
 
 Importing this package loads no zenoh (a node's Zenoh config is built when asked for).
 """
@@ -40,6 +41,7 @@ from services.settings.realism import Realism, add_realism_arguments, realism_fr
 from services.settings.source import FileSource, IngestConfig, SimConfig
 from services.settings.monitor import STREAM_RATE_HELP, MonitorNodeConfig, read_baseline, resolve_geometry
 from services.settings.up import UpConfig
+from services.settings.view import ViewConfig
 
 Model = TypeVar("Model", bound=BaseModel)
 
@@ -54,7 +56,7 @@ SECTIONS: dict[str, tuple[str, str]] = {
     "up": ("services.settings", "UpConfig"),
     "record": ("services.nodes.record", "RecordConfig"),
     "replay": ("services.settings", "ReplayConfig"),
-    "view": ("services.viewer.config", "ViewConfig"),
+    "view": ("services.settings", "ViewConfig"),
 }
 
 

@@ -15,7 +15,7 @@ from schemas import keys
 from schemas.messages import MonitorState
 from schemas.recording import MONITOR_METADATA_PREFIX
 from services.recording.reader import RecordingReader
-from services.viewer.config import ViewConfig
+from services.settings import ViewConfig
 from services.viewer.rerun_view import RerunView, ViewResult
 from services.viewer.sinks import Sinks, new_recording
 

@@ -22,7 +22,7 @@ from pydantic import ValidationError
 from diagnostics.spectrum import mesh_spectrum
 from schemas import accel_chunk, keys
 from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
-from services.viewer.config import ViewConfig
+from services.settings import ViewConfig
 from services.viewer.entities import FLEET_OVERVIEW, SENSOR_TIME, WINDOW, GearboxPaths, dropped_path
 from services.viewer.envelope import EnvelopeDecimator
 from services.viewer.layout import (

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from services.viewer.config import ViewConfig
+from services.settings import ViewConfig
 
 APPLICATION_ID = "gearmon"
 RERUN_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")

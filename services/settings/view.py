@@ -1,15 +1,15 @@
-"""Settings of `gearmon view`."""
+"""Settings of `gearmon view` (services/nodes/view.py, services/viewer/)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, model_validator
 
-from schemas import keys
 from schemas.geometry import GeometrySettings
-from services.settings import Fallback, NodeConfig
+from services.settings.fields import Fallback, GearboxPattern
+from services.settings.node import NodeConfig
 
 # When the view only writes a file (no viewer waiting for the latest data), it sends the envelope
 # and lets Rerun's batcher collect rows in large chunks: fewer, bigger chunks make a much smaller
@@ -21,7 +21,7 @@ FILE_TRACE_BATCH = 10.0
 class ViewConfig(NodeConfig, GeometrySettings):
     """Settings of `gearmon view`."""
 
-    gearbox: str = Field("*", description="gearbox id or pattern (gb-*, *)")
+    gearbox: GearboxPattern = Field("*", description="gearbox id or pattern (gb-*, *)")
     sink: Literal["spawn", "serve-web", "connect", "none"] = "spawn"
     url: str | None = Field(None, description="Rerun gRPC URL for sink 'connect'")
     save: Path | None = Field(None, description="also write everything to this .rrd file")
@@ -40,7 +40,7 @@ class ViewConfig(NodeConfig, GeometrySettings):
     sidebands: int = Field(3, ge=0, description="sidebands marked on each side of each harmonic")
     trace_seconds: float = Field(1.0, gt=0.0, description="sensor seconds of raw trace on screen")
     trace_batch: float | None = Field(
-        None, ge=0.0, description="sensor seconds of envelope sent in one column (default: 0.1 with a viewer, "
+        None, ge=0.0, description=f"sensor seconds of envelope sent in one column (default: {LIVE_TRACE_BATCH:g} with a viewer, "
         f"{FILE_TRACE_BATCH:g} when only writing a file)",
     )
     queue_raw: int = Field(1024, ge=1, description="acceleration and tach messages the inbox holds before dropping")
@@ -50,11 +50,6 @@ class ViewConfig(NodeConfig, GeometrySettings):
     drops_period: float = Field(0.5, gt=0.0, description="wall seconds between drop-count updates")
     status_period: float = Field(1.0, gt=0.0, description="wall seconds between the view's own status messages")
     max_seconds: float | None = Field(None, gt=0.0, description="stop by itself after this long")
-
-    @field_validator("gearbox")
-    @classmethod
-    def _pattern(cls, v: str) -> str:
-        return keys.check_gearbox_pattern(v)
 
     @model_validator(mode="after")
     def _sidebands_between_harmonics(self) -> "ViewConfig":
