@@ -35,7 +35,7 @@ import zenoh
 from schemas import keys
 from schemas.messages import MonitorState, NodeStatus
 from services.errors import UsageError
-from services.nodes.session import node_id, open_session, stop_event_on_signals
+from services.nodes.session import node_id, session_or_open, stop_event_on_signals
 from services.settings import ViewConfig
 from services.viewer.inbox import LANES, Inbox, lane_of
 from services.viewer.offline import view_recording
@@ -52,10 +52,8 @@ def main(config: ViewConfig, session=None, stop: threading.Event | None = None, 
     sys.stderr.write(f"gearmon view: {config.gearbox} -> {'; '.join(sinks.description)}\n")
     sys.stderr.flush()
     try:
-        if session is not None:
+        with session_or_open(session, config.zenoh()) as session:
             return LiveView(session, rec, config).watch(stop, sinks.description)
-        with open_session(config.zenoh()) as own:
-            return LiveView(own, rec, config).watch(stop, sinks.description)
     finally:
         sinks.close()
 

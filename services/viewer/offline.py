@@ -33,7 +33,7 @@ def view_recording(path: str | Path, config: ViewConfig, recording=None) -> View
                 gearbox = keys.gearbox_of(message.topic)
             except ValueError:
                 continue
-            if _matches(pattern, gearbox):
+            if keys.gearbox_matches(pattern, gearbox):
                 view.handle(message.topic, message.data)
         # The recorder stores each monitor's state (with its baseline) in metadata records.
         for name, record in reader.metadata.items():
@@ -43,7 +43,7 @@ def view_recording(path: str | Path, config: ViewConfig, recording=None) -> View
                 except ValidationError:
                     view.reject("state")
                     continue
-                if _matches(pattern, state.gearbox):
+                if keys.gearbox_matches(pattern, state.gearbox):
                     view.log_state(state.gearbox, state)
         view.finish()
         view.log_counts({})
@@ -53,9 +53,3 @@ def view_recording(path: str | Path, config: ViewConfig, recording=None) -> View
         sys.stderr.write(f"gearmon view: {path} is truncated ({reader.stop_reason}); showed what was readable\n")
     return view.result(sinks.description)
 
-
-def _matches(pattern: str, gearbox: str) -> bool:
-    """Does a gearbox id match a normalised gearbox pattern (``*`` or a chunk with ``$*``)?"""
-    import fnmatch
-
-    return pattern == "*" or fnmatch.fnmatchcase(gearbox, pattern.replace("$*", "*"))
