@@ -239,7 +239,7 @@ def test_rrd_alarm_is_a_text_log_row_at_its_window(synthetic_rrd):
     (row,) = rows[GearboxPaths("gb1").alarms]
     assert row["window"] == 12 and row["sensor_time"] == pytest.approx(alarm.window_end_s, abs=1e-9)
     assert row["TextLog:level"] == "ERROR"
-    assert row["TextLog:text"].startswith("RAISED: ewma on std above UCL at window 12")
+    assert row["TextLog:text"] == alarm.line()  # the alarm's one line, as `gearmon up` prints it
 
 
 def test_rrd_spectrum_marks_the_lines_diagnostics_found(synthetic_rrd):

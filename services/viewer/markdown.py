@@ -1,6 +1,7 @@
-"""What a person reads in the viewer's text panels: the condition, the fleet, alarms, the baseline.
+"""What a person reads in the viewer's text panels: the condition, the fleet, the baseline.
 
-Pure: Markdown (and one-line) text from the messages' own models; nothing is logged here.
+Pure: Markdown from the messages' own models (an alarm's line is schemas.messages.Alarm.line);
+nothing is logged here.
 """
 
 from __future__ import annotations
@@ -68,17 +69,6 @@ def fleet_markdown(rows: list[tuple[str, str | None, dict[str, Alarm | None], li
              "| gearbox | state | its view |", "| --- | --- | --- |"]
     lines += [f"| {gearbox} | {text} | tab `{gearbox}` |" for _, _, text, gearbox in states]
     return "\n".join(lines) + "\n"
-
-
-def alarm_text(msg: Alarm) -> str:
-    side = "UCL" if msg.direction == "above" else "LCL"
-    limit = msg.ucl if msg.direction == "above" else msg.lcl
-    limit_text = "none" if limit is None else f"{limit:.6g}"
-    verb = "RAISED" if msg.transition == "raised" else "cleared"
-    return (
-        f"{verb}: {msg.chart} on {msg.feature} {msg.direction} {side} at window {msg.window_index} "
-        f"(t = {msg.window_end_s:.3f} s): statistic {msg.statistic:.6g}, {side} {limit_text}, CL {msg.cl:.6g}"
-    )
 
 
 def baseline_markdown(baseline: dict[str, Any]) -> str:

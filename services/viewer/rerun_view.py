@@ -36,7 +36,7 @@ from services.viewer.layout import (
     COLOR_TRACE,
     blueprint,
 )
-from services.viewer.markdown import alarm_text, baseline_markdown, condition_markdown, fleet_markdown
+from services.viewer.markdown import baseline_markdown, condition_markdown, fleet_markdown
 from services.viewer.state import GearboxState
 
 
@@ -260,7 +260,7 @@ class RerunView:
         msg = Alarm.model_validate_json(payload)
         self._at(msg.window_end_s, msg.window_index)
         level = rr.TextLogLevel.ERROR if msg.severity == "alarm" else rr.TextLogLevel.WARN
-        self.recording.log(g.paths.alarms, rr.TextLog(alarm_text(msg), level=level))
+        self.recording.log(g.paths.alarms, rr.TextLog(msg.line(), level=level))
         self._note_time(g, msg.window_end_s)
         g.alarms[msg.chart] = msg
         self._log_condition(g)
