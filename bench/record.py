@@ -117,7 +117,7 @@ def write_recorder(path: Path, traffic, batch: int, traffic_clock: bool = False)
     the time-bound flush (tick) on time.monotonic(), as the recorder node's loop (services/nodes/record.py) does: at full
     speed chunks close on size. ``traffic_clock``: tick on the traffic's own time instead, a flush
     per second of traffic, as when the same messages arrive in real time."""
-    from services.nodes.record import RecordConfig
+    from services.settings.record import RecordConfig
     from services.recording.recorder import Recorder
     from services.recording.writer import Received
 

@@ -24,12 +24,13 @@ from mcap.reader import make_reader
 from schemas import accel_chunk, accel_protobuf, keys
 from schemas.messages import Alarm, MonitorState, Tach
 from schemas.recording import ACCEL_PROTOBUF, MONITOR_METADATA_PREFIX, RECORDING_METADATA, channel_spec_for, sensor_time_ns
-from services.nodes.record import RecordConfig, main as record_main
+from services.nodes.record import main as record_main
 from services.recording.errors import RecordingError
 from services.recording.reader import RecordingReader
 from services.recording.recorder import Recorder
 from services.recording.recover import recover
 from services.recording.writer import Received, RecordingWriter
+from services.settings.record import RecordConfig
 from services.nodes.session import open_session, zenoh_config
 from test_reliability_harness import Traffic, wait_for
 

@@ -31,7 +31,7 @@ from mcap.writer import Writer
 from schemas import accel_chunk, accel_protobuf, keys
 from schemas.messages import Alarm, ChartPoint, FeatureSample, MonitorState, NodeStatus, Tach
 from schemas.recording import PROFILE, channel_spec_for, kind_of, sensor_time_ns
-from services.nodes.record import RecordConfig
+from services.settings.record import RecordConfig
 from services.recording.reader import RecordingReader
 from services.recording.recorder import Recorder
 from services.recording.writer import COMPRESSIONS, Received, RecordingWriter
@@ -313,7 +313,7 @@ def test_rotation_keeps_every_message_once(tmp_path, rotation):
 
 KILLED_CHILD = r"""
 import pickle, sys, time
-from services.nodes.record import RecordConfig
+from services.settings.record import RecordConfig
 from services.recording.recorder import Recorder
 items = pickle.load(open(sys.argv[1], "rb"))
 recorder = Recorder(RecordConfig(out=sys.argv[2], flush_interval=1.0))

@@ -1,8 +1,8 @@
 """The rules of the recording layer (services/recording/, the format in schemas/recording.py):
 
 - reading, inspecting, recovering and writing a recording load neither zenoh nor rerun nor the
-  simulator (a user inspecting a file needs no Zenoh; the recorder's pure parts are testable
-  without it); the format itself loads no mcap either;
+  simulator (a user inspecting a file needs no Zenoh; the recorder's pure parts and its settings
+  are usable without it); the format itself loads no mcap either;
 - the mcap writer's private parts are touched in one file only, services/recording/chunk_buffer.py.
 
 Each import is checked in a fresh interpreter (this one has imported everything already).
@@ -28,6 +28,7 @@ RECORDING_MODULES = [
     "services.recording.recorder",
     "services.tools.inspect",
     "services.tools.recover",
+    "services.settings.record",
 ]
 
 

@@ -39,54 +39,21 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import zenoh
-from pydantic import Field, field_validator, model_validator
 
 from schemas import keys
 from schemas.recording import QUERIED_METADATA, QUERY_ERROR_PREFIX, RECORDING_METADATA
-from services.settings import NodeConfig, add_config_argument, default_help, load
 from services.errors import UsageError
-from services.nodes.session import add_session_arguments, key_expression, node_id, open_session, stop_event_on_signals
+from services.nodes.session import add_session_arguments, node_id, session_or_open, stop_event_on_signals
 from services.recording.errors import RecordingError
 from services.recording.losses import LossWatch
 from services.recording.recorder import PhaseWatch, Recorder, recording_metadata
-from services.recording.writer import (
-    COMPRESSIONS,
-    DEFAULT_CHUNK_SIZE,
-    DEFAULT_COMPRESSION,
-    DEFAULT_FLUSH_INTERVAL,
-    Received,
-)
+from services.recording.writer import COMPRESSIONS, Received
+from services.settings import add_config_argument, default_help, load
+from services.settings.record import RecordConfig
 
 BATCH = 512  # messages written in one go at most (the inbox holds --inbox)
-
-
-class RecordConfig(NodeConfig):
-    out: Path
-    keys: str = Field(f"{keys.ROOT}/**", description="key expression to record")
-    rotate_size: float | None = Field(None, gt=0, description="MB per file before the next one starts")
-    rotate_time: float | None = Field(None, gt=0, description="seconds per file before the next one starts")
-    compression: Literal["none", "lz4", "zstd"] = Field(DEFAULT_COMPRESSION, description="chunk compression")
-    chunk_size: int = Field(DEFAULT_CHUNK_SIZE, gt=0, description="bytes at which a chunk is closed")
-    flush_interval: float = Field(DEFAULT_FLUSH_INTERVAL, gt=0, description="seconds at most between flushes")
-    state_timeout: float = Field(1.0, ge=0, description="seconds to wait for the monitors' state")
-    inbox: int = Field(1024, ge=1, description="messages waiting for the writer at most; a full inbox paces the publishers")
-    duration: float | None = Field(None, gt=0, description="stop by itself after this many seconds")
-    status_period: float = Field(1.0, gt=0, description="wall seconds between the status messages of each gearbox")
-
-    @field_validator("keys")
-    @classmethod
-    def _key_expression(cls, v: str) -> str:
-        key_expression(v)
-        return v
-
-    @model_validator(mode="after")
-    def _one_rotation(self) -> "RecordConfig":
-        if self.rotate_size is not None and self.rotate_time is not None:
-            raise ValueError("give at most one of rotate_size and rotate_time")
-        return self
 
 
 def queried_metadata(session, timeout: float) -> dict[str, dict[str, str]]:
@@ -260,10 +227,8 @@ def main(config: RecordConfig, session=None, stop: threading.Event | None = None
     ``config.duration`` has passed. ``session``: an open Zenoh session to use instead of one
     opened from ``config``."""
     node = RecordNode(config, stop or threading.Event())
-    if session is not None:
+    with session_or_open(session, config.zenoh()) as session:
         return node.record(session)
-    with open_session(config.zenoh()) as own:
-        return node.record(own)
 
 
 def configure(parser) -> None:

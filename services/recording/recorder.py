@@ -21,7 +21,7 @@ from services.recording.writer import Received, RecordingWriter
 
 if TYPE_CHECKING:
     from services.recording.losses import LossWatch
-    from services.nodes.record import RecordConfig
+    from services.settings.record import RecordConfig
 
 
 class Recorder:

@@ -54,7 +54,7 @@ SECTIONS: dict[str, tuple[str, str]] = {
     "monitor": ("services.settings", "MonitorNodeConfig"),
     "alarms": ("services.settings", "AlarmsConfig"),
     "up": ("services.settings", "UpConfig"),
-    "record": ("services.nodes.record", "RecordConfig"),
+    "record": ("services.settings.record", "RecordConfig"),
     "replay": ("services.settings", "ReplayConfig"),
     "view": ("services.settings", "ViewConfig"),
 }
