@@ -3,13 +3,15 @@
 - reading, inspecting, recovering and writing a recording load neither zenoh nor rerun nor the
   simulator (a user inspecting a file needs no Zenoh; the recorder's pure parts and its settings
   are usable without it); the format itself loads no mcap either;
-- the mcap writer's private parts are touched in one file only, services/recording/chunk_buffer.py.
+- the mcap writer's private parts are touched in one file only, services/recording/chunk_buffer.py;
+- the layer prints nothing and parses no arguments: the commands around it do.
 
 Each import is checked in a fresh interpreter (this one has imported everything already).
 """
 
 from __future__ import annotations
 
+import ast
 import json
 import re
 import subprocess
@@ -64,3 +66,20 @@ def test_mcap_private_api_only_in_chunk_buffer():
         if private.search(path.read_text(encoding="utf-8"))
     )
     assert users == ["services/recording/chunk_buffer.py"]
+
+
+def test_recording_layer_prints_nothing_and_parses_no_arguments():
+    """The commands (services/nodes/record.py, services/tools/) talk to the user; the layer
+    returns what it found and raises RecordingError."""
+    found = []
+    for path in sorted((ROOT / "services" / "recording").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+                found += [f"{path.name}: imports {n}" for n in names if n.split(".")[0] == "argparse"]
+            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
+                found.append(f"{path.name}:{node.lineno}: print()")
+            elif isinstance(node, ast.Attribute) and node.attr in ("stdout", "stderr") and \
+                    isinstance(node.value, ast.Name) and node.value.id == "sys":
+                found.append(f"{path.name}:{node.lineno}: sys.{node.attr}")
+    assert found == []
