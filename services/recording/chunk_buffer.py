@@ -14,11 +14,12 @@ hand the ``Writer`` a chunk builder, so :meth:`ChunkBuffer.install` replaces its
 ``_Writer__chunk_builder`` and updates its ``_Writer__statistics``. What the ``Writer`` calls on
 its chunk builder (``count``, ``num_messages``, ``add_schema``, ``add_channel``, ``end``,
 ``message_start_time``, ``message_end_time``, ``message_indices``, ``reset``) and the two private
-attributes were checked to be the same in the mcap sources of 1.0.0, 1.1.0, 1.2.1, 1.3.0 and
-1.4.0; mcap 1.6.0 is the one installed and tested. ``install`` checks that they are there and
-gives None otherwise (the writer's own path is then used: the same bytes, slower), and
-tests/test_record_fast.py compares the files byte for byte with the plain writer's, so a release
-that changes them is caught, not silently miswritten.
+attributes were checked to be the same in the mcap sources of 1.0.0, 1.1.0, 1.2.1, 1.3.0, 1.4.0,
+1.5.0 and 1.6.0, and tests/test_record_fast.py (the files byte for byte against the plain
+writer's) passes with 1.5.0 and 1.6.0 (pyproject.toml asks for >= 1.5: ``Writer.flush``, which
+RecordingWriter closes chunks on time with, came in 1.5.0). ``install`` checks that they are
+there and gives None otherwise (the writer's own path is then used: the same bytes, slower), so
+a release that changes them is caught, not silently miswritten.
 """
 
 from __future__ import annotations
