@@ -59,11 +59,6 @@ def metadata_base_name(name: str) -> str:
     return _REPEAT.sub("", name)
 
 
-def metadata_json(value: object) -> str:
-    """A metadata value: MCAP metadata maps strings to strings, so structures go in as JSON."""
-    return json.dumps(value, sort_keys=True, separators=(",", ":"))
-
-
 def recording_record(
     *, gearmon_version: str, keys: str, compression: str, chunk_size: int, flush_interval_s: float, started_unix_s: float
 ) -> dict[str, str]:

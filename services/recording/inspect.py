@@ -123,10 +123,9 @@ def _check_samples(c: ChannelSummary, continuity: IndexContinuity, payload: byte
         c.undecodable += 1
         return
     n = chunk.samples.size
-    hole = continuity.push(chunk.first_index, n)
+    if continuity.push(chunk.first_index, n) is not None:  # it lists the first MAX_GAPS_LISTED holes
+        c.gap_list = [(hole.expected, hole.got) for hole in continuity.holes]
     c.gaps, c.missing_samples, c.overlaps = continuity.gaps, continuity.missing_samples, continuity.overlaps
-    if hole is not None and len(c.gap_list) < MAX_GAPS_LISTED:
-        c.gap_list.append((hole.expected, hole.got))
     if c.first_sample is None:
         c.first_sample = chunk.first_index
     c.samples += n
