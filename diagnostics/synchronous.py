@@ -22,6 +22,8 @@ a pinion of ``teeth`` teeth so that the mesh is at shaft orders ``m * teeth``:
   m * teeth +- k around each mesh harmonic as well.
 
 >>> import numpy as np
+
+from schemas.geometry import PAPER_POINTS_PER_REVOLUTION
 >>> phi = np.arange(1400) / 1400
 >>> s = decompose(np.cos(2 * np.pi * 14 * phi) + 0.1 * np.cos(2 * np.pi * 5 * phi), teeth=14)
 >>> round(float(np.abs(s.regular - np.cos(2 * np.pi * 14 * phi)).max()), 12)
@@ -34,6 +36,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+
+from schemas.geometry import PAPER_POINTS_PER_REVOLUTION
 
 
 def _revolution_positions(pulses: np.ndarray, revolutions: np.ndarray, points: int) -> np.ndarray:
@@ -58,7 +62,7 @@ def angle_resample(
     samples: np.ndarray,
     start_sample: int,
     pulses: np.ndarray,
-    points: int = 1400,
+    points: int = PAPER_POINTS_PER_REVOLUTION,
 ) -> np.ndarray:
     """Resample the whole revolutions of ``samples`` to ``points`` equal angles each.
 
@@ -79,7 +83,7 @@ def resample_revolutions(
     samples: np.ndarray,
     start_sample: int,
     pulses: np.ndarray,
-    points: int = 1400,
+    points: int = PAPER_POINTS_PER_REVOLUTION,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`angle_resample`, and the absolute sample position at which each revolution starts."""
     x = np.asarray(samples, dtype=np.float64)

@@ -11,6 +11,7 @@ from gearmodel.matrices import DOFS, GearSystem, build_system, dof_index
 from gearmodel.measurement import AntiAliasFilter, MeasurementChain, Tachometer, make_noise
 from gearmodel.parameters import GearParameters
 from gearmodel.periodic import PeriodicResponse
+from schemas.geometry import PAPER_SAMPLE_RATE
 
 METHODS = ("newmark", "periodic")
 
@@ -44,7 +45,7 @@ def sample_count(duration: float, fs: float) -> int:
 def simulate(
     params: GearParameters | None = None,
     crack: float = 0.0,
-    duration: float = 84000 / 30800,
+    duration: float = 84000 / PAPER_SAMPLE_RATE,  # the paper's 84 000 samples
     noise_var: float | None = None,
     seed: int = 0,
     dof: str = "y1",

@@ -39,9 +39,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from schemas.geometry import PAPER_SAMPLE_RATE
 from study.paper import WINDOW_SIZE
 
-FS = 30800.0
+FS = PAPER_SAMPLE_RATE
 SEGMENT_S = 10.0  # 5 periods of the 0.5 Hz fluctuation, 220 revolutions
 NOISE_VAR = 0.001
 ARL0 = 10_000.0

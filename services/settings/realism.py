@@ -12,6 +12,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from schemas.geometry import PAPER_POINTS_PER_REVOLUTION, PAPER_SAMPLE_RATE
 from services.settings.fields import shown
 
 FLAGS = ("crack_profile", "antialias", "antialias_order", "oversample", "speed_fluctuation", "fluctuation_hz",
@@ -26,12 +27,12 @@ class Realism(BaseModel):
     crack_profile: Literal["step", "smooth"] = Field(
         "step", description="step: the paper's (k_e times 1 - crack for one mesh period); smooth: the "
                             "potential-energy root crack, its loss varying along the path of contact")
-    antialias: float | None = Field(None, gt=0, lt=15400.0, description="anti-alias low-pass cut-off, Hz")
+    antialias: float | None = Field(None, gt=0, lt=PAPER_SAMPLE_RATE / 2, description="anti-alias low-pass cut-off, Hz")
     antialias_order: int = Field(4, ge=1, le=12, description="Butterworth poles of the anti-alias filter")
     oversample: int = Field(4, ge=1, le=32, description="model steps per sample under the anti-alias filter")
     speed_fluctuation: float = Field(0.0, ge=0, lt=100, description="shaft speed fluctuation amplitude, percent")
     fluctuation_hz: float = Field(1.0, gt=0, description="frequency of the speed fluctuation, Hz")
-    tach_offset: float = Field(0.0, ge=0, lt=1400.0, description="tach pulse delay after the cracked tooth's entry, samples")
+    tach_offset: float = Field(0.0, ge=0, lt=float(PAPER_POINTS_PER_REVOLUTION), description="tach pulse delay after the cracked tooth's entry, samples")
     tach_jitter: float = Field(0.0, ge=0, description="SD of the tach pulse timing, samples")
     noise_colour: Literal["white", "pink", "band"] = Field("white", description="colour of the measurement noise")
 
@@ -92,7 +93,7 @@ def add_realism_arguments(parser: argparse.ArgumentParser, with_defaults: bool =
     group.add_argument("--fluctuation-hz", type=float, default=default("fluctuation_hz"), metavar="F",
                        help=text("fluctuation_hz"))
     group.add_argument("--tach-offset", type=float, default=default("tach_offset"), metavar="SAMPLES",
-                       help=text("tach_offset", ", in [0, 1400)"))
+                       help=text("tach_offset", f", in [0, {PAPER_POINTS_PER_REVOLUTION})"))
     group.add_argument("--tach-jitter", type=float, default=default("tach_jitter"), metavar="SAMPLES",
                        help=text("tach_jitter"))
     group.add_argument("--noise-colour", choices=("white", "pink", "band"), default=default("noise_colour"),

@@ -8,6 +8,7 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from schemas.geometry import PAPER_SAMPLE_RATE
 from services.settings.fields import Fallback, GearboxIdSetting, Speed
 from services.settings.node import NodeConfig
 from services.settings.realism import Realism
@@ -24,7 +25,7 @@ class SimConfig(NodeConfig, Realism):
     speed: Speed = Field(1.0, description="multiple of real time; inf publishes as fast as possible")
     duration: Annotated[float | None, Fallback("until Ctrl-C")] = Field(
         None, gt=0.0, description="sensor seconds to publish; None = forever")
-    chunk: int = Field(308, ge=1, le=1_000_000, description="samples per published chunk")
+    chunk: int = Field(round(PAPER_SAMPLE_RATE / 100), ge=1, le=1_000_000, description="samples per published chunk")  # 10 ms
     status_period: float = Field(1.0, gt=0.0, description="wall seconds between status messages")
 
     @model_validator(mode="after")
