@@ -1,6 +1,25 @@
 import os
+import shutil
+import tempfile
 
+import pytest
 from hypothesis import HealthCheck, settings
+
+# A monitor given no --state-dir keeps its state under $XDG_STATE_HOME/gearmon. While the tests run
+# that is a folder of their own (the nodes they start inherit it), never the user's home; and it
+# stays empty: every test passes its own state folder, and one that leaves anything there fails.
+DEFAULT_STATE_HOME = tempfile.mkdtemp(prefix="gearmon-tests-state-")
+os.environ["XDG_STATE_HOME"] = DEFAULT_STATE_HOME
+
+
+@pytest.fixture(autouse=True)
+def _nothing_in_the_default_state_dir():
+    yield
+    left = sorted(os.listdir(DEFAULT_STATE_HOME))
+    if left:
+        for name in left:
+            shutil.rmtree(os.path.join(DEFAULT_STATE_HOME, name), ignore_errors=True)
+        pytest.fail(f"the test wrote into the default state folder ($XDG_STATE_HOME: {left}); pass a state dir of its own")
 
 # Derandomized by default so that CI is reproducible; HYPOTHESIS_PROFILE=explore searches afresh.
 settings.register_profile(
@@ -25,8 +44,6 @@ SLOW_MODULES = {
 
 
 def pytest_collection_modifyitems(config, items):
-    import pytest
-
     for item in items:
         if item.path.stem in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)

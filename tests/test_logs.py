@@ -99,11 +99,12 @@ def test_zenoh_s_tls_warnings_reach_the_node_s_log_every_line_stamped(tmp_path):
         assert STAMP.match(line) or ZENOH_STAMP.match(line), line
 
 
-def test_log_level_error_keeps_only_errors_and_debug_shows_zenoh_s_own_lines():
+def test_log_level_error_keeps_only_errors_and_debug_shows_zenoh_s_own_lines(tmp_path):
     port = free_port()  # nothing listens there: the monitor waits, and says so at info
-    quiet = Lines("monitor", "--connect", f"tcp/127.0.0.1:{port}", "--log-level", "error")
-    normal = Lines("monitor", "--connect", f"tcp/127.0.0.1:{port}")
-    chatty = Lines("monitor", "--connect", f"tcp/127.0.0.1:{port}", "--log-level", "debug")
+    where = ("--connect", f"tcp/127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"))
+    quiet = Lines("monitor", *where, "--log-level", "error")
+    normal = Lines("monitor", *where)
+    chatty = Lines("monitor", *where, "--log-level", "debug")
     try:
         normal.wait_for("waiting for the router")
         chatty.wait_for("waiting for the router")

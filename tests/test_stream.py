@@ -350,10 +350,10 @@ def test_the_plain_zenoh_alarm_subscriber_of_the_docs_works_as_printed(router):
     assert line.split() == ["gb9", "raised", "ewma", "std", "window", "110", "at", "10.00", "s"]
 
 
-def test_a_monitor_whose_token_is_visible_already_subscribes_and_answers(router):
+def test_a_monitor_whose_token_is_visible_already_subscribes_and_answers(router, tmp_path):
     # The token is the readiness signal: the moment it is seen, a publisher on the accel key and a
     # querier on the state key must find the monitor's subscriber and queryable.
-    monitor = start_monitor(router, "--gearbox", "gb1")
+    monitor = start_monitor(router, "--gearbox", "gb1", "--state-dir", tmp_path / "state")
     seen = threading.Event()
     matched: list[tuple[bool, bool]] = []
     with open_session(zenoh_config(connect=[router])) as session:

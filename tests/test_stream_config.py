@@ -82,3 +82,20 @@ def test_every_stream_node_has_help():
     for command in ("router", "sim", "monitor", "alarms", "up"):
         parser, _ = build_parser(command)
         assert "--config" in parser.format_help() or command == "up"
+
+
+def test_the_default_state_dir_does_not_depend_on_the_working_directory(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "xdg"))
+    assert MonitorNodeConfig().state_dir == tmp_path / "xdg" / "gearmon"
+    for unset in ("", "relative/state"):  # the XDG rule: only an absolute XDG_STATE_HOME counts
+        monkeypatch.setenv("XDG_STATE_HOME", unset)
+        monkeypatch.setenv("HOME", str(tmp_path / "home"))
+        assert MonitorNodeConfig().state_dir == tmp_path / "home" / ".local" / "state" / "gearmon"
+    assert MonitorNodeConfig(state_dir=Path("here")).state_dir == Path("here")  # given: as given
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "xdg"))
+    help_text = "".join(build_parser("monitor")[0].format_help().split())  # argparse wraps at spaces and hyphens
+    assert f"$XDG_STATE_HOME/gearmon,else~/.local/state/gearmon;here{tmp_path / 'xdg' / 'gearmon'}" in help_text
+    assert not list(tmp_path.glob("state*"))

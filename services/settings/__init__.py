@@ -153,14 +153,14 @@ def add_log_level_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def default_text(model: type[BaseModel], field: str) -> str | None:
-    """The default of a setting as --help shows it: the model's, or for a default of None the
-    field's Fallback (what applies when nothing sets it); None when there is neither."""
+    """The default of a setting as --help shows it: the field's Fallback if it has one (what
+    applies when nothing sets it, in words), else the model's default; None when there is neither."""
     info = model.model_fields[field]
-    default = info.get_default(call_default_factory=True)
-    if default is not None:
-        return shown(default)
     fallback = next((m for m in info.metadata if isinstance(m, Fallback)), None)
-    return None if fallback is None else fallback.text()
+    if fallback is not None:
+        return fallback.text()
+    default = info.get_default(call_default_factory=True)
+    return None if default is None else shown(default)
 
 
 def default_help(model: type[BaseModel], field: str, text: str) -> str:

@@ -54,9 +54,10 @@ DetectorFile = Annotated[Path | None, AfterValidator(_detector_loads)]
 
 @dataclass(frozen=True)
 class Fallback:
-    """What a setting whose default is None comes to when nothing sets it (a detector preset, a
-    baseline or the stream may fill it first), as --help shows it: a text, or a callable returning
-    the value (read from where that value is defined, so that help never repeats it by hand).
+    """What a setting comes to when nothing sets it, as --help shows it: for a default of None, what
+    fills it (a detector preset, a baseline or the stream may first); for a default that depends on
+    where the node runs, the rule. A text, or a callable returning the value (read from where that
+    value is defined, so that help never repeats it by hand).
 
     Used as metadata: ``learn: Annotated[int | None, Fallback(...)] = Field(None, ...)``."""
 

@@ -4,16 +4,32 @@ where the state is saved; how they resolve into one diagnostics.monitor.MonitorC
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated
 
 from pydantic import Field, ValidationError, model_validator
 
 from schemas.geometry import Geometry, GeometrySettings, TachSettings, window_samples
+from services.errors import UsageError
 from services.settings.fields import DetectorFile, Fallback, GearboxPattern
 from services.settings.node import NodeConfig
 
 STREAM_RATE_HELP = "the stream's sample rate in Hz, refusing any other (default: the rate its chunks carry)"
+
+
+def default_state_dir() -> Path:
+    """Where a monitor keeps its baselines and chart states unless told: ``$XDG_STATE_HOME/gearmon``,
+    else ``~/.local/state/gearmon`` (the XDG base directory rule; a relative XDG_STATE_HOME is
+    ignored), so that it does not depend on the folder a node is started in."""
+    xdg = os.environ.get("XDG_STATE_HOME", "")
+    if xdg and Path(xdg).is_absolute():
+        return Path(xdg) / "gearmon"
+    try:
+        return Path.home() / ".local" / "state" / "gearmon"
+    except RuntimeError:  # no HOME and no passwd entry (a container's bare user id)
+        raise UsageError("no --state-dir given, and neither $XDG_STATE_HOME nor a home directory to keep "
+                         "the state under: give --state-dir (or state_dir in the config file)") from None
 
 
 def monitor_default(field: str):
@@ -40,7 +56,9 @@ class MonitorNodeConfig(NodeConfig, GeometrySettings, TachSettings):
         default_factory=dict,
         description="a full diagnostics.monitor.MonitorConfig (chart parameters...); the fields above override it",
     )
-    state_dir: Path | None = Field(Path("state"), description="where baselines and chart states are saved")
+    state_dir: Annotated[Path | None, Fallback(lambda: f"$XDG_STATE_HOME/gearmon, else ~/.local/state/gearmon; "
+                                                   f"here {default_state_dir()}")] = Field(
+        default_factory=lambda: default_state_dir(), description="where baselines and chart states are saved")
     status_period: float = Field(1.0, gt=0.0)
     save_period: float = Field(5.0, gt=0.0, description="wall seconds between state saves")
     stale_after: float = Field(3.0, gt=0.0, description="wall seconds without accel from a gearbox before its sensor fault 'stale'")
