@@ -5,7 +5,7 @@ Run: .venv/bin/python bench/measurements.py [--repeats 5] [--seconds 60] [--chan
 The same --seconds of a 30.8 kHz signal (mesh harmonics plus noise, as bench/record.py) written as
 an MCAP recording (10 ms accel chunks, as the simulator publishes them), a CSV with a header row
 (6 decimals), the same CSV gzipped, a float32 WAV and a float64 .npy; each analysed by the same
-function (services.analyze.analyze / analyze_file: read, chunk codec, GearboxStream,
+function (services.tools.analysis.analyze / analyze_file: read, chunk codec, GearboxStream,
 ConditionMonitor; std with Shewhart + EWMA + CUSUM, a given baseline), interleaved over the
 repeats. x real time = signal seconds (per channel, summed over channels) / CPU seconds of this
 process (time.process_time: on a shared machine wall time mostly measures the wait for a core).
@@ -81,7 +81,7 @@ def median_spread(values: list[float]) -> str:
 def main() -> int:
     from diagnostics.baseline import Baseline
     from diagnostics.monitor import MonitorConfig
-    from services.analyze import analyze, analyze_file
+    from services.tools.analysis import analyze, analyze_file
     from services.settings import FileSource
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

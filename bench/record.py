@@ -267,7 +267,7 @@ def bench_recorder(tmp: Path, stream_counts: list[int], seconds: float = 4.0) ->
 def bench_analyze(tmp: Path, repeats: int, seconds: float) -> None:
     from diagnostics.baseline import Baseline
     from diagnostics.monitor import ConditionMonitor, MonitorConfig
-    from services.analyze import analyze
+    from services.tools.analysis import analyze
 
     traffic = [t for t in gearbox_traffic(seconds) if t[0].endswith(("/accel", "/tach"))]
     path = tmp / "analyze.mcap"

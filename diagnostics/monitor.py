@@ -271,11 +271,17 @@ class AlarmEvent:
 
 @dataclass(frozen=True)
 class GapEvent:
-    """A discontinuity of the sample index; the partial window (``dropped`` samples) was discarded."""
+    """A discontinuity of the sample index; the partial window (``dropped`` samples) was discarded.
+
+    ``kind`` (:func:`diagnostics.windows.discontinuity`): "gap" (samples were lost, counted in
+    ``missed_samples``), "restart" (the stream started again at 0) or "jump" (a new stream, the
+    index too far from the last for a gap). A chunk that is already past ("late") is refused instead
+    (a :class:`RejectEvent`, reason "stale")."""
 
     expected_index: int
     got_index: int
     dropped: int = 0
+    kind: Literal["gap", "restart", "jump"] = "gap"
 
 
 @dataclass(frozen=True)
@@ -302,7 +308,9 @@ class BaselineEvent:
 
 @dataclass(frozen=True)
 class RejectEvent:
-    """A chunk refused whole; ``reason`` is one of "shape", "dtype", "non-finite", "index", "tach"."""
+    """A chunk refused whole; ``reason`` is one of "shape", "dtype", "non-finite", "index", "tach",
+    "stale" (a duplicate or a late chunk: its samples are already past); ``detail`` says why in a
+    sentence."""
 
     first_index: Any
     samples: int
@@ -312,9 +320,15 @@ class RejectEvent:
 
 Event = FeatureEvent | ChartEvent | AlarmEvent | GapEvent | BaselineEvent | RejectEvent | SensorFaultEvent
 
+# Every count of the stream, kept here once (the monitor node publishes them in its status):
+# chunks and samples accepted; windows; discontinuities by kind ("gaps" lose "missed_samples",
+# "restarts", "jumps") and the samples of partial windows they dropped; chunks refused
+# ("rejected", by reason "rejected_<reason>", "stale" among them) and their samples; alarms raised;
+# tach pulses too late for their window; windows of a faulty sensor.
 _COUNTERS = (
-    "chunks", "samples", "windows", "gaps", "dropped_samples", "rejected", "rejected_samples", "alarms", "late_pulses",
-    "jumps", "sensor_fault_windows",
+    "chunks", "samples", "windows", "gaps", "missed_samples", "restarts", "jumps", "dropped_samples", "rejected",
+    "rejected_samples", "rejected_non_finite", "rejected_index", "rejected_stale", "rejected_tach", "stale", "alarms",
+    "late_pulses", "sensor_fault_windows",
 )
 
 
@@ -323,7 +337,7 @@ def _check_chunk(first_index: Any, samples: Any, tach_indices: Any) -> tuple[str
     if isinstance(first_index, bool) or not isinstance(first_index, (int, np.integer)) or first_index < 0:
         return "index", f"first_index must be a non-negative integer, got {first_index!r}"
     if int(first_index) + _length(samples) > INDEX_LIMIT:
-        return "index", f"the chunk at {first_index} ends past the largest sample index {INDEX_LIMIT}"
+        return "index", f"the chunk at index {first_index} ends past the largest sample index {INDEX_LIMIT}"
     if not isinstance(samples, np.ndarray):
         try:
             samples = np.asarray(samples)
@@ -333,9 +347,10 @@ def _check_chunk(first_index: Any, samples: Any, tach_indices: Any) -> tuple[str
         return "shape", f"samples must be one-dimensional, got shape {samples.shape}"
     if samples.dtype.kind not in "fiu":
         return "dtype", f"samples must be real numbers, got dtype {samples.dtype}"
-    if samples.dtype.kind == "f" and not np.all(np.isfinite(samples)):
+    if samples.dtype.kind == "f" and not np.isfinite(samples).all():
         bad = np.flatnonzero(~np.isfinite(samples))
-        return "non-finite", f"{len(bad)} non-finite samples, the first at index {int(first_index) + int(bad[0])}"
+        return "non-finite", (f"non-finite samples in the chunk at index {first_index} ({len(bad)}, the first at "
+                              f"index {int(first_index) + int(bad[0])})")
     if tach_indices is not None:
         t = np.asarray(tach_indices)
         if t.size and (t.ndim != 1 or t.dtype.kind not in "iu" or np.any(t < 0) or np.any(t > INDEX_LIMIT)):
@@ -360,6 +375,11 @@ class ConditionMonitor:
     ):
         self.config = config if config is not None else MonitorConfig()
         self._windower = Windower(self.config.window)
+        # Accepted chunks (start, float64 samples, tach or None) that cannot complete a window yet:
+        # they are windowed together once they can (see _queue), one push per window instead of one
+        # per chunk, with no delay (nothing comes out of the windows before one completes).
+        self._queued: list[tuple[int, np.ndarray, np.ndarray | None]] = []
+        self._queued_samples = 0
         self._names = self.config.feature_names
         self._labels = self.config.chart_labels
         self._synchronous = self.config.synchronous
@@ -415,9 +435,19 @@ class ConditionMonitor:
     @property
     def next_index(self) -> int | None:
         """The sample index the stream is expected to continue with (None before the first push)."""
-        if self._tracker is not None and self._tracker._next is not None:
-            return self._tracker._next
+        if self._queued:
+            start, x, _ = self._queued[-1]
+            return start + len(x)
+        if self._tracker is not None and self._tracker.next_index is not None:
+            return self._tracker.next_index
         return self._windower.next_index
+
+    @property
+    def unwindowed(self) -> int:
+        """Samples accepted that are in no window yet: the partial window, and what the derived
+        tach still holds. A window can complete only once ``config.window - unwindowed`` more come."""
+        held = 0 if self._tracker is None else self._tracker.held
+        return self._queued_samples + held + self._windower.pending
 
     @property
     def tracker(self) -> TachlessTracker | None:
@@ -437,37 +467,91 @@ class ConditionMonitor:
     # -- streaming ------------------------------------------------------------------------------
 
     def push(self, first_index: int, samples: np.ndarray, tach_indices: np.ndarray | None = None) -> list[Event]:
-        """Feed the chunk whose first sample has index ``first_index``; return the events it causes."""
+        """Feed the chunk whose first sample has index ``first_index``; return the events it causes.
+
+        The chunk is checked at once (refused whole with a :class:`RejectEvent`, or taken, a
+        discontinuity of the index reported with a :class:`GapEvent`); the events of a window come
+        with the chunk that completes it, whatever the chunking."""
         refused = _check_chunk(first_index, samples, tach_indices)
         n = _length(samples)
+        if refused is None:
+            first = int(first_index)
+            expected = self.next_index
+            kind = "none" if expected is None else discontinuity(expected, first)
+            if kind == "late":
+                self.counters["stale"] += 1
+                refused = "stale", f"stale chunk at index {first}, expected {expected}"
         if refused is not None:
             self.counters["rejected"] += 1
             self.counters["rejected_samples"] += n
+            key = "rejected_" + refused[0].replace("-", "_")
+            self.counters[key] = self.counters.get(key, 0) + 1
             return [RejectEvent(first_index, n, *refused)]
-        x = np.asarray(samples, dtype=np.float64)
-        if x.size == 0:
+        if n == 0:
             return []
         self.counters["chunks"] += 1
-        self.counters["samples"] += x.size
+        self.counters["samples"] += n
         tach = None if tach_indices is None else np.asarray(tach_indices, dtype=np.int64)
         if self.tach_source == "auto":  # a stream that comes with a tach channel uses it
             self.tach_source = "channel" if tach is not None else "derived"
+        if self.tach_source != "channel":
+            tach = None
+        events: list[Event] = []
+        if kind != "none":
+            events += self._discontinuity(expected, first, kind)
+        x = np.asarray(samples, dtype=np.float64)
+        if self.unwindowed + n < self.config.window:
+            # Kept until it can complete a window: a copy, unless the conversion made one.
+            self._queued.append((first, x.copy() if x is samples else x, tach))
+            self._queued_samples += n
+            return events
+        self._queued.append((first, x, tach))
+        events += self._release()
+        return events
+
+    def _discontinuity(self, expected: int, first: int, kind: str) -> list[Event]:
+        """The stream does not go on at ``expected`` but at ``first``: what is held is windowed up
+        to the break, the partial window dropped (and counted), the break reported."""
+        events = self._release()
+        if self._tracker is not None:
+            for segment in self._tracker.flush():
+                events += self._cut(segment.first_index, segment.samples, segment.pulses)
+        dropped = self._windower.pending
+        self.counters[{"gap": "gaps", "restart": "restarts", "jump": "jumps"}[kind]] += 1
+        if kind == "gap":
+            self.counters["missed_samples"] += first - expected
+        self.counters["dropped_samples"] += dropped
+        events.append(GapEvent(expected, first, dropped, kind))
+        return events
+
+    def _release(self) -> list[Event]:
+        """Window the queued chunks (contiguous: a break releases them first), as one push."""
+        if not self._queued:
+            return []
+        queued, self._queued, self._queued_samples = self._queued, [], 0
+        first = queued[0][0]
+        if len(queued) == 1:
+            x, tach = queued[0][1], queued[0][2]
+        else:
+            x = np.concatenate([q[1] for q in queued])
+            pulses = [q[2] for q in queued if q[2] is not None]
+            tach = None if not pulses else pulses[0] if len(pulses) == 1 else np.concatenate(pulses)
         if self.tach_source == "derived":
             if self._tracker is None:
                 self._tracker = self.config.tachless_tracker()
             events: list[Event] = []
-            for segment in self._tracker.push(int(first_index), x):
+            for segment in self._tracker.push(first, x):
                 events += self._cut(segment.first_index, segment.samples, segment.pulses)
             return events
-        return self._cut(int(first_index), x, tach if self.tach_source == "channel" else None)
+        return self._cut(first, x, tach)
 
     def finish(self) -> list[Event]:
-        """The stream has ended (a file's end, a source that stopped): the samples the derived tach
-        still holds go into windows, with the angles it has (the last ones without); nothing to do
-        without a derived tach. The stream may go on afterwards: the tach is searched for again."""
+        """The stream has ended (a file's end, a source that stopped): what is queued is windowed,
+        and the samples the derived tach still holds go into windows, with the angles it has (the
+        last ones without). The stream may go on afterwards: the tach is searched for again."""
+        events = self._release()
         if self._tracker is None:
-            return []
-        events: list[Event] = []
+            return events
         for segment in self._tracker.flush():
             events += self._cut(segment.first_index, segment.samples, segment.pulses)
         return events
@@ -480,17 +564,11 @@ class ConditionMonitor:
         with np.errstate(all="ignore"):
             for item in self._windower.push(first_index, x, tach):
                 if isinstance(item, Gap):
-                    kind = discontinuity(item.expected_index, item.got_index)
-                    if kind == "gap":
-                        # Whole windows that would have fitted from the dropped window's start.
+                    # Reported and counted by push; a forward gap numbers the windows on as if the
+                    # missing samples had made windows: the whole windows that would have fitted
+                    # from the dropped window's start.
+                    if discontinuity(item.expected_index, item.got_index) == "gap":
                         self._skipped += (item.got_index - (item.expected_index - item.dropped)) // self.config.window
-                    elif kind == "jump":
-                        # A new stream: its windows are numbered on from the last one, not by an
-                        # index that may be anywhere in 0..2**63.
-                        self.counters["jumps"] += 1
-                    self.counters["gaps"] += 1
-                    self.counters["dropped_samples"] += item.dropped
-                    events.append(GapEvent(item.expected_index, item.got_index, item.dropped))
                 else:
                     events += self._window(item)
         self.counters["late_pulses"] = self._windower.late_pulses
@@ -699,6 +777,9 @@ class ConditionMonitor:
 
     def state(self) -> dict:
         """The whole monitor as JSON-ready data; :meth:`from_state` continues from it exactly."""
+        # Queued chunks join the partial window: they cannot complete one (see push), so no event
+        # comes out, and the saved state is the same whatever the chunking.
+        self._release()
         return {
             "version": STATE_VERSION,
             "config": self.config.model_dump(mode="json"),

@@ -221,6 +221,16 @@ class TachlessTracker:
         return self._mode == "locked"
 
     @property
+    def next_index(self) -> int | None:
+        """The sample index the stream is expected to continue with (None before the first push)."""
+        return self._next
+
+    @property
+    def held(self) -> int:
+        """Samples pushed and not yet passed on in a segment (the tracker's delay)."""
+        return 0 if self._next is None else self._next - self._emit_next
+
+    @property
     def speed_hz(self) -> float | None:
         """The shaft speed last measured (Hz), None before a lock."""
         return None if self._f_est is None else self._f_est / self.order

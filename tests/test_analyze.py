@@ -17,7 +17,7 @@ import jsonschema
 import pytest
 
 from schemas import keys
-from services.analyze import analyze
+from services.tools.analysis import analyze
 from services.nodes.session import open_session, zenoh_config
 from services.nodes.up import NodeProcess, free_port
 from test_reliability_harness import Traffic, wait_for

@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 
 from schemas import accel_chunk, keys
 from schemas.messages import Alarm, ChartPoint, FeatureSample, NodeStatus, Tach
-from services.analyze import analyze
+from services.tools.analysis import analyze
 from schemas.recording import ACCEL_ENCODING, ACCEL_PROTOBUF
 from services.recording.inspect import summarize
 from services.recording.reader import RecordingReader

@@ -130,7 +130,7 @@ def test_a_stream_at_a_rate_that_is_no_multiple_of_the_speed_gets_whole_sample_w
     """25 kHz at 23.7 Hz: 1 054.85 samples per revolution; the monitor resolves its window at the
     stream's own rate (two revolutions, 2 110 samples) and windows it as any other stream."""
     from services.settings import MonitorNodeConfig
-    from services.monitor import GearboxStream
+    from services.monitoring.stream import GearboxStream
     from diagnostics.monitor import ConditionMonitor
 
     node = MonitorNodeConfig(shaft_hz=23.7, learn=5)
@@ -148,7 +148,7 @@ def test_a_stream_at_a_rate_that_is_no_multiple_of_the_speed_gets_whole_sample_w
 
 def test_a_stream_whose_rate_contradicts_the_set_rate_is_refused_as_a_sensor_fault():
     from services.settings import MonitorNodeConfig
-    from services.monitor import GearboxStream
+    from services.monitoring.stream import GearboxStream
     from diagnostics.monitor import ConditionMonitor
 
     node = MonitorNodeConfig(sample_rate=30_800.0)

@@ -53,7 +53,7 @@ def essentials(alarms) -> list[tuple]:
 @pytest.mark.slow
 def test_ingest_to_monitor_raises_the_alarms_analyze_finds(tmp_path):
     from diagnostics.monitor import MonitorConfig
-    from services.analyze import analyze_file
+    from services.tools.analysis import analyze_file
     from services.settings import FileSource
 
     healthy = 40 * WINDOW

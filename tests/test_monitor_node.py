@@ -14,7 +14,7 @@ import zenoh
 
 from schemas import accel_chunk, keys
 from services.settings import MonitorNodeConfig
-from services.monitor import MonitorNode
+from services.nodes.monitor import MonitorNode
 from services.nodes.session import open_session, zenoh_config
 from services.nodes.up import free_port
 

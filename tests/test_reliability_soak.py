@@ -14,7 +14,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FS = 30800.0
-INBOX_CHUNKS, CHUNK = 4096, 308  # services/monitor.py FifoChannel(4096), the simulator's default chunk
+INBOX_CHUNKS, CHUNK = 4096, 308  # services/nodes/monitor.py FifoChannel(4096), the simulator's default chunk
 RSS_TRIPWIRE_MB = 512  # a leak of the kind a soak exists for would pass this in seconds
 
 

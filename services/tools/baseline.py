@@ -53,10 +53,10 @@ def learn_pooled(sources, monitor_config, learn: int | None = None, bar=None):
     channel's features of its first ``learn`` windows (None: all) pooled by channel name.
     Returns (baselines by channel, contributions in file order); raises MeasurementError for a
     file that cannot be read as asked, InsufficientDataError for a pool a baseline cannot come from.
-    ``bar(path)``: a progress bar for each file (services.analyze.ReadingBar), or None."""
+    ``bar(path)``: a progress bar for each file (services.tools.analyze.ReadingBar), or None."""
     from diagnostics.baseline import design_baseline
     from diagnostics.monitor import TOOTH_FEATURES, MonitorConfig
-    from services.analyze import analyze_file
+    from services.tools.analysis import analyze_file
 
     tooth = [n for n in monitor_config.features if n in TOOTH_FEATURES]
     if tooth:
@@ -138,7 +138,7 @@ def configure(parser) -> None:
 
 def run(args) -> int:
     from diagnostics.errors import DiagnosticsError
-    from services.analyze import ReadingBar, monitor_config_for, monitor_node, save_baselines
+    from services.tools.analyze import ReadingBar, monitor_config_for, monitor_node, save_baselines
     from services.errors import UsageError
     from services.measurements import MeasurementError
     from services.measurements.source import file_source, open_source
