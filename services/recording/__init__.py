@@ -11,12 +11,13 @@ channels, metadata names and publish times, is schemas/recording.py):
 - ``recover``: a truncated or damaged file rewritten into an indexed one;
 - ``inspect``: what a file holds (channels, counts, spans, sample gaps, sources);
 - ``continuity``: sample-index continuity of an acceleration stream (gaps, overlaps);
-- ``recorder``: rotation and metadata of the files a recorder writes, and what it watches in the
-  traffic (monitor phases, samples lost on the way), all with no Zenoh: the node shell around it
-  is services/nodes/record.py;
+- ``recorder``: rotation and metadata of the files a recorder writes, and the monitor phases and
+  new sources it watches for in the traffic (``PhaseWatch``); ``losses``: the samples lost on the
+  way to it, per gearbox (``LossWatch``). All with no Zenoh: the node shell around them is
+  services/nodes/record.py, their settings services/settings/record.py;
 - ``errors``: :class:`~services.recording.errors.RecordingError`.
 
-The rule of this layer: it reads and writes MCAP and builds what goes into it; it imports no zenoh
-and no rerun, prints nothing and parses no arguments (the commands do: services/nodes/record.py,
-services/tools/recover.py, services/tools/inspect.py).
+The rule of this layer (tests/test_recording_layers.py): it reads and writes MCAP and builds what
+goes into it; it imports no zenoh, rerun or gearmodel, prints nothing and parses no arguments (the
+commands do: services/nodes/record.py, services/tools/recover.py, services/tools/inspect.py).
 """
