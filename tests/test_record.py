@@ -23,7 +23,9 @@ from mcap.reader import make_reader
 
 from schemas import accel_chunk, accel_protobuf, keys
 from schemas.messages import Alarm, MonitorState, Tach
-from schemas.recording import ACCEL_PROTOBUF, MONITOR_METADATA_PREFIX, RECORDING_METADATA, channel_spec_for, sensor_time_ns
+from schemas.recording import (
+    ACCEL_PROTOBUF, MONITOR_METADATA_PREFIX, QUERY_ERROR_PREFIX, RECORDING_METADATA, channel_spec_for, sensor_time_ns,
+)
 from services.nodes.record import main as record_main
 from services.recording.errors import RecordingError
 from services.recording.reader import RecordingReader
@@ -223,6 +225,18 @@ def test_monitor_state_goes_into_metadata(router, tmp_path):
     assert reader.metadata[RECORDING_METADATA]["gearmon_version"]
     # asked at the start and at the end
     assert [n for n, _ in reader.metadata_records].count(MONITOR_METADATA_PREFIX + "gbq") == 2
+
+
+def test_a_failed_query_is_recorded_not_raised():
+    """A state or source query that fails (here: on a session already closed) must not stop a
+    recording: each failure becomes a metadata record saying what went wrong."""
+    from services.nodes.record import queried_metadata
+
+    session = zenoh.open(zenoh_config(mode="peer"))
+    session.close()
+    records = queried_metadata(session, timeout=0.5)
+    assert sorted(records) == [QUERY_ERROR_PREFIX + "source", QUERY_ERROR_PREFIX + "state"]
+    assert all(r["error"].startswith("ZError: ") for r in records.values())
 
 
 def _wait_matching(publisher, timeout: float = 15.0) -> None:
