@@ -5,12 +5,21 @@
 
 Every file is written whole or not at all (through a temporary file). A restarted monitor takes
 each gearbox up where its saved state stands; files only, no Zenoh.
+
+The files are written by one thread of their own. Replacing a file by renaming a new one over it
+waits, on ext4, for the new file's data to reach the disk (``auto_da_alloc``): 3-4 ms a save on the
+machine of docs/benchmarks.md, against ~0.2 ms to build the text. The state is saved at every alarm
+transition, so a hundred gearboxes raising in the same turn stalled the node's loop for 0.4 s. Now
+the loop only hands the text over (the newest text of a file wins), the writer thread does the
+file system calls (which release the GIL), and the loop collects each write's outcome with
+:meth:`StateDir.outcomes` to report it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import threading
 from pathlib import Path
 
 from schemas import keys
@@ -50,11 +59,17 @@ def write_whole(path: Path, text: str) -> None:
 
 
 class StateDir:
-    """The files of one state directory (created if missing)."""
+    """The files of one state directory (created if missing), written by one thread."""
 
     def __init__(self, path: Path):
         self.path = path
         path.mkdir(parents=True, exist_ok=True)
+        self._queued: dict[Path, str] = {}  # path -> newest text not yet written
+        self._outcomes: list[tuple[Path, OSError | None]] = []
+        self._busy = False
+        self._closed = False
+        self._lock = threading.Condition()
+        self._thread: threading.Thread | None = None
 
     def state_path(self, gearbox: str) -> Path:
         return self.path / f"{gearbox}{STATE_SUFFIX}"
@@ -65,10 +80,8 @@ class StateDir:
     def load(self, gearbox: str) -> MonitorState | None:
         """The saved state of ``gearbox``, None when there is none; pydantic's ValidationError (a
         ValueError) for a file that is no state, OSError for one that cannot be read."""
-        path = self.state_path(gearbox)
-        if not path.exists():
-            return None
-        return MonitorState.model_validate_json(path.read_text())
+        text = self.read(self.state_path(gearbox))
+        return None if text is None else MonitorState.model_validate_json(text)
 
     def saved_gearboxes(self) -> list[str]:
         """The gearboxes with a saved state, the most recently saved first (file names that are no
@@ -86,3 +99,69 @@ class StateDir:
             if keys.is_gearbox_id(gearbox):
                 gearboxes.append(gearbox)
         return gearboxes
+
+    # -- writing, off the caller's thread --------------------------------------------------------
+
+    def write(self, path: Path, text: str) -> None:
+        """Queue ``text`` to become the whole content of ``path``; an older text of the same file
+        still queued is dropped (only the newest state matters)."""
+        with self._lock:
+            if self._closed:
+                raise RuntimeError(f"state dir {self.path} already closed")
+            self._queued[path] = text
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="state-dir", daemon=True)
+                self._thread.start()
+            self._lock.notify_all()
+
+    def read(self, path: Path) -> str | None:
+        """The content ``path`` has, or is about to have (a text still queued wins over the file);
+        None when there is neither."""
+        with self._lock:
+            text = self._queued.get(path)
+        if text is not None:
+            return text
+        try:
+            return path.read_text()
+        except FileNotFoundError:
+            return None
+
+    def outcomes(self) -> list[tuple[Path, OSError | None]]:
+        """The writes done since the last call, in order: (path, None) or (path, the error)."""
+        with self._lock:
+            done, self._outcomes = self._outcomes, []
+        return done
+
+    def flush(self, timeout: float | None = None) -> bool:
+        """Wait until every queued text is written (or failed); False if ``timeout`` ran out."""
+        with self._lock:
+            return self._lock.wait_for(lambda: not self._queued and not self._busy, timeout)
+
+    def close(self, timeout: float | None = None) -> bool:
+        """Write what is queued, then stop the writer thread; False if ``timeout`` ran out."""
+        done = self.flush(timeout)
+        with self._lock:
+            self._closed = True
+            self._lock.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        return done
+
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                self._lock.wait_for(lambda: self._queued or self._closed)
+                if not self._queued:
+                    return
+                path = next(iter(self._queued))
+                text = self._queued.pop(path)
+                self._busy = True
+            error = None
+            try:
+                write_whole(path, text)
+            except OSError as exc:
+                error = exc
+            with self._lock:
+                self._outcomes.append((path, error))
+                self._busy = False
+                self._lock.notify_all()

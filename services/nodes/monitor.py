@@ -43,7 +43,7 @@ from pydantic import ValidationError
 from schemas import keys
 from schemas.geometry import add_geometry_arguments, add_tach_arguments
 from services.settings import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
-from services.monitoring.state_dir import StateDir, check_state_dir, write_whole
+from services.monitoring.state_dir import StateDir, check_state_dir
 from services.monitoring.stream import GearboxStream
 from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
@@ -96,6 +96,10 @@ def configure(parser) -> None:
     add_config_argument(parser)
 
 
+# How long a stopping monitor waits for its state files to be written.
+STATE_WRITE_WAIT_S = 10.0
+
+
 @dataclass(eq=False)
 class Watched:
     """The node's bookkeeping of a gearbox it watches: its input keys, declared to zenoh (an
@@ -122,6 +126,8 @@ class MonitorNode:
         self._routes: dict[str, tuple[str, GearboxStream] | None] = {}
         # Features and chart points waiting for the end of the loop turn: (stream, publisher, build).
         self._outbox: list[tuple[GearboxStream, object, object]] = []
+        # Gearboxes whose alarms changed in the turn: their state is saved once all the turn's alarms are out.
+        self._transitions: list[GearboxStream] = []
         # When the long-lived objects grew (a gearbox, a baseline): frozen a second later, see freeze().
         self._grown_at: float | None = None
         self.ignored_keys = 0
@@ -357,9 +363,9 @@ class MonitorNode:
             elif topic == "baseline":
                 self.baseline_learned(stream, message)
         if transitions:
-            # Saved at once, with the charts that made them: a monitor killed now and restarted
-            # knows which alarms are already out and does not raise them again.
-            self.save(stream)
+            # Saved with the charts that made them once the turn's alarms are out (save_transitions):
+            # a monitor killed and restarted knows which alarms are out and does not raise them again.
+            self._transitions.append(stream)
         if stream.fault_changed:
             self.publish_status(stream)
 
@@ -449,6 +455,14 @@ class MonitorNode:
         status = stream.status(self.node_counters, faults)
         self.publisher(keys.status(stream.gearbox), express=True).put(status.model_dump_json())
 
+    def save_transitions(self) -> None:
+        """Save the state of every gearbox whose alarms changed in this turn: after all the turn's
+        alarms are out, so that no alarm waits for another gearbox's save."""
+        transitions, self._transitions = self._transitions, []
+        for stream in transitions:
+            if stream.gearbox in self.streams:
+                self.save(stream)
+
     def save(self, stream: GearboxStream) -> None:
         """Save a gearbox's state, once it has made a window (a gearbox seen for one chunk leaves
         no file behind to slow every restart)."""
@@ -456,12 +470,21 @@ class MonitorNode:
             self._write(self.state_dir.state_path(stream.gearbox), stream.state().model_dump_json())
 
     def _write(self, path: Path, text: str) -> None:
-        """Write a state or baseline file. A failure (a full, read-only or vanished state dir) is
-        the node's fault, not the data's: said once on stderr and in every status (node_faults,
-        counter save_errors) until a save succeeds again; monitoring and alarms go on."""
-        try:
-            write_whole(path, text)
-        except OSError as exc:
+        """Queue a state or baseline file for the state dir's writer thread (its outcome is reported
+        by :meth:`report_saves`)."""
+        self.state_dir.write(path, text)
+
+    def report_saves(self) -> None:
+        """The outcome of the writes done since the last turn. A failure (a full, read-only or
+        vanished state dir) is the node's fault, not the data's: said once on stderr and in every
+        status (node_faults, counter save_errors) until a save succeeds again; monitoring and
+        alarms go on."""
+        if self.state_dir is not None:
+            for path, exc in self.state_dir.outcomes():
+                self._saved(path, exc)
+
+    def _saved(self, path: Path, exc: OSError | None) -> None:
+        if exc is not None:
             self.node_counters["save_errors"] += 1
             error = f"state not saved: cannot write {path}: {exc.strerror or exc}"
             if self.save_error is None:
@@ -475,6 +498,14 @@ class MonitorNode:
             self.save_error = None
             for watched in self.watched.values():
                 watched.next_status = 0.0
+
+    def close_state_dir(self) -> None:
+        """At stop: every queued file written (their failures reported), the writer thread gone."""
+        if self.state_dir is not None:
+            if not self.state_dir.close(timeout=STATE_WRITE_WAIT_S):
+                self._say(f"state dir {self.state_dir.path}: files still unwritten after {STATE_WRITE_WAIT_S:g} s "
+                          "(a stalled disk); stopping without them")
+            self.report_saves()
 
     def answer(self, query) -> None:
         """Reply to a state query with every watched gearbox it names."""
@@ -513,10 +544,13 @@ def main(config: MonitorNodeConfig, stop: threading.Event | None = None) -> int:
             now = time.monotonic()
             if batch:
                 monitor.take(batch, now)
+                monitor.save_transitions()
             while (query := queries.try_recv()) is not None:
                 monitor.flush_all()
                 monitor.answer(query)
             monitor.housekeeping(now)
+            monitor.save_transitions()
+            monitor.report_saves()
             if now >= next_watch:
                 monitor.watch(now)
                 monitor.evict_idle(now)
@@ -529,6 +563,8 @@ def main(config: MonitorNodeConfig, stop: threading.Event | None = None) -> int:
         monitor.send()
         for stream in monitor.streams.values():
             monitor.save(stream)
+        monitor.close_state_dir()
+        for stream in monitor.streams.values():
             monitor.publish_status(stream)
         refused = {k: v for k, v in monitor.node_counters.items() if v}
         monitor._say(
