@@ -197,7 +197,8 @@ def bench_writer(tmp: Path, repeats: int, seconds: float) -> None:
 def bench_recorder(tmp: Path, stream_counts: list[int], seconds: float = 4.0) -> None:
     import zenoh
 
-    from services.nodes.session import open_session, zenoh_config
+    from services.nodes.session import open_session
+    from services.settings.zenoh import zenoh_config
     from services.nodes.up import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"

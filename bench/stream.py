@@ -96,7 +96,8 @@ def role_source(args) -> int:
     """Publish chunks of S streams, as fast as BLOCK allows (--pace 0) or at --pace x real time."""
     import zenoh
 
-    from services.nodes.session import drain, open_session, zenoh_config
+    from services.nodes.session import drain, open_session
+    from services.settings.zenoh import zenoh_config
 
     rng = np.random.default_rng(args.seed)
     learn = args.learn_windows
@@ -149,7 +150,8 @@ def role_sink(args) -> int:
     """Count the accel chunks and do nothing else; report the rate."""
     import zenoh
 
-    from services.nodes.session import open_session, zenoh_config
+    from services.nodes.session import open_session
+    from services.settings.zenoh import zenoh_config
 
     expected = args.expected
     count = 0
@@ -219,7 +221,7 @@ class Tally:
     """Counts features (one per window) and alarms as they reach this process."""
 
     def __init__(self, endpoint: str):
-        from services.nodes.session import zenoh_config
+        from services.settings.zenoh import zenoh_config
         import zenoh
 
         self.features = 0
@@ -264,7 +266,8 @@ class Tally:
 
 
 def wait_alive(endpoint: str, pattern: str, timeout: float = 30.0) -> None:
-    from services.nodes.session import open_session, zenoh_config
+    from services.nodes.session import open_session
+    from services.settings.zenoh import zenoh_config
 
     deadline = time.monotonic() + timeout
     with open_session(zenoh_config(connect=[endpoint])) as session:
@@ -386,7 +389,7 @@ def trial_raw_latency(streams: int, seconds: float) -> list[float]:
 
     import zenoh
 
-    from services.nodes.session import zenoh_config
+    from services.settings.zenoh import zenoh_config
 
     chunks = int(seconds * FS / CHUNK)
     arrivals: list[tuple[int, float]] = []

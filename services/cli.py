@@ -103,9 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     program = f"gearmon {name}"
     parser, module = build_parser(name)
     args = parser.parse_args(argv[1:])
-    from services.nodes.logs import for_command_line
+    from services.logs import for_command_line
 
-    for_command_line()  # a node's settings then stamp and filter its stderr (services/nodes/logs.py)
+    for_command_line()  # a node's settings then stamp and filter its stderr (services/logs.py)
     try:
         code = int(module.run(args) or 0)
         sys.stdout.flush()  # here, so that a reader gone away is seen here (below), not at exit

@@ -18,7 +18,8 @@ import pytest
 
 from schemas import keys
 from services.tools.analysis import analyze
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from services.nodes.up import NodeProcess, free_port
 from test_reliability_harness import Traffic, wait_for
 

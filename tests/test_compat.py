@@ -22,7 +22,8 @@ from services.recording.inspect import summarize
 from services.recording.reader import RecordingReader
 from services.recording.recover import recover
 from services.recording.writer import Received, RecordingWriter
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from services.nodes.up import free_port
 from tests.test_record import _wait_matching
 

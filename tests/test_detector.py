@@ -18,7 +18,8 @@ from schemas import keys
 from schemas.detector import DetectorPreset, load_detector
 from services import cli
 from services.settings import MonitorNodeConfig, UpConfig
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from services.nodes.up import NodeProcess, free_port, wait_for_port
 from study import detectors
 from test_analyze import wait_alive

@@ -24,7 +24,8 @@ from mcap.reader import make_reader
 
 from schemas import accel_chunk, accel_protobuf, keys
 from services.recording.reader import RecordingReader
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from services.nodes.up import NodeProcess, free_port
 from tests.foxglove_json_schema import SchemaRejected, parse_json_schema, plottable_paths
 from tests.test_analyze import wait_alive

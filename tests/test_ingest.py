@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from schemas import accel_chunk, keys
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from services.nodes.up import NodeProcess, free_port
 from test_analyze import wait_alive
 from test_measurements import FS, WINDOW, rig, write_csv

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from services.nodes.logs import StampedStream, progress_enabled, unstamped
+from services.logs import StampedStream, progress_enabled, unstamped
 from services.nodes.up import NodeProcess, free_port
 
 STAMP = re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z ")

@@ -15,7 +15,8 @@ import zenoh
 from schemas import accel_chunk, keys
 from services.settings import MonitorNodeConfig
 from services.nodes.monitor import MonitorNode
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from services.nodes.up import free_port
 
 FS = 30800.0

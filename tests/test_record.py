@@ -33,7 +33,8 @@ from services.recording.recorder import Recorder
 from services.recording.recover import recover
 from services.recording.writer import Received, RecordingWriter
 from services.settings.record import RecordConfig
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from test_reliability_harness import Traffic, wait_for
 
 FS = 30800.0

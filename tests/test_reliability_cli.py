@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from services.nodes.logs import unstamped
+from services.logs import unstamped
 from test_reliability_harness import GEARMON, wait_for
 
 

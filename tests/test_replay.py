@@ -10,7 +10,8 @@ import pytest
 
 from schemas import keys
 from services.nodes.replay import KeyFilter, ReplayConfig, main as replay_main
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from tests.test_record import accel_payload, alarm_payload, free_port
 from schemas.recording import channel_spec_for
 from services.recording.writer import RecordingWriter

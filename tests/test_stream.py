@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from services.nodes.up import NodeProcess, free_port, wait_for_port
 
 ROOT = Path(__file__).resolve().parents[1]

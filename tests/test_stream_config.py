@@ -8,7 +8,7 @@ import pytest
 from services.cli import build_parser
 from services.errors import UsageError
 from services.settings import MonitorNodeConfig, SimConfig, load
-from services.nodes.session import zenoh_config
+from services.settings.zenoh import zenoh_config
 
 
 def _args(command, argv):

@@ -3,7 +3,8 @@ pattern, simulators and monitors attached to either router. Nothing but zenoh ro
 
 import time
 
-from services.nodes.session import open_session, zenoh_config
+from services.nodes.session import open_session
+from services.settings.zenoh import zenoh_config
 from services.nodes.up import NodeProcess, free_port, wait_for_port
 from test_stream import Collector  # the schema-only subscriber, shared
 

@@ -332,7 +332,8 @@ def test_the_monitor_node_derives_the_tach_of_a_stream_without_one(tmp_path):
     from schemas.messages import NodeStatus
     from services.settings import MonitorNodeConfig
     from services.nodes.monitor import MonitorNode
-    from services.nodes.session import open_session, zenoh_config
+    from services.nodes.session import open_session
+    from services.settings.zenoh import zenoh_config
     from services.nodes.up import free_port
     from tests.test_monitor_node import wait_for
 

@@ -15,7 +15,7 @@ import zenoh
 
 from diagnostics.baseline import Baseline
 from schemas import accel_chunk
-from services.nodes.logs import unstamped
+from services.logs import unstamped
 from services.recording.reader import RecordingReader
 from services.viewer.entities import GearboxPaths
 from services.nodes.up import NodeProcess, free_port, wait_for_port

@@ -16,7 +16,7 @@ from pydantic import ValidationError
 from schemas import keys
 from schemas.messages import Alarm
 from services.settings import AlarmsConfig, add_config_argument, default_help, load
-from services.nodes.logs import CurrentStdout
+from services.logs import CurrentStdout
 from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
 
 INBOX = 1024  # alarms waiting to be printed; a full channel holds the publisher back (blocking)

@@ -27,7 +27,8 @@ from services.settings import ReplayConfig, add_config_argument, load
 from schemas.recording import ACCEL_ENCODING, ACCEL_PROTOBUF
 from services.recording.errors import RecordingError, UnreadableRecording
 from services.recording.reader import RecordingReader
-from services.nodes.session import add_session_arguments, key_expression, node_id, session_or_open, stop_event_on_signals
+from services.nodes.session import add_session_arguments, node_id, session_or_open, stop_event_on_signals
+from services.settings.zenoh import key_expression
 from services.nodes.sensor import Pacer
 
 # The Zenoh encoding of a recorded channel's messages (the reader gives them in their wire form:

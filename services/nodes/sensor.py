@@ -3,7 +3,8 @@ hands its numpy blocks to.
 
     import numpy as np, zenoh
     from services.nodes.sensor import SensorPublisher
-    from services.nodes.session import open_session, zenoh_config
+    from services.nodes.session import open_session
+    from services.settings.zenoh import zenoh_config
 
     with open_session(zenoh_config(connect=["tcp/127.0.0.1:7447"])) as session, \\
             SensorPublisher(session, "press-7", sample_rate=25600.0, units="m/s^2",

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from schemas import keys
 from services.settings import UpConfig, add_log_level_argument, default_help
-from services.nodes.logs import CurrentStdout, unstamped
+from services.logs import CurrentStdout, unstamped
 
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -107,7 +107,8 @@ def wait_for_nodes(endpoint: str, roles: list[str], nodes: list[NodeProcess], ti
     """Wait until a node of each role shows its liveliness token on the router at ``endpoint``
     (every node declares it once its subscribers are declared: a token seen is a node listening).
     Returns the roles still missing when ``timeout`` passed or one of ``nodes`` exited."""
-    from services.nodes.session import open_session, zenoh_config
+    from services.nodes.session import open_session
+    from services.settings.zenoh import zenoh_config
 
     missing = list(roles)
     deadline = time.monotonic() + timeout

@@ -32,8 +32,9 @@ from typing import TypeVar
 from pydantic import BaseModel, ValidationError
 
 from services.errors import UsageError
+from services.logs import DEFAULT_LEVEL, LEVELS, configure as configure_logs
 from services.settings.fields import (
-    DEFAULT_CONNECT, DEFAULT_LEVEL, LEVELS, DetectorFile, Fallback, GearboxIdSetting, GearboxPattern, LogLevel, Speed,
+    DEFAULT_CONNECT, DetectorFile, Fallback, GearboxIdSetting, GearboxPattern, LogLevel, Speed,
     shown,
 )
 from services.settings.node import AlarmsConfig, NodeConfig, ReplayConfig, RouterConfig
@@ -126,9 +127,7 @@ def load(model: type[Model], args: argparse.Namespace, section: str) -> Model:
         raise UsageError("; ".join(problems)) from None
     level = getattr(settings, "log_level", None)
     if level is not None:  # a node: its stderr time-stamped and filtered, Zenoh's log on
-        from services.nodes.logs import configure
-
-        configure(level)
+        configure_logs(level)
     return settings
 
 
@@ -136,7 +135,7 @@ def load(model: type[Model], args: argparse.Namespace, section: str) -> Model:
 
 
 def add_config_argument(parser: argparse.ArgumentParser) -> None:
-    """--config, and --log-level (services.nodes.logs), which every node takes."""
+    """--config, and --log-level (services.logs), which every node takes."""
     parser.add_argument(
         "--config", metavar="FILE.toml", default=None,
         help="settings file (top-level keys for every node, a [<command>] table for this one); flags override it",

@@ -9,19 +9,18 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Literal, get_args
+from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BeforeValidator, Field
 
 from schemas import keys
+from services.logs import LEVELS
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 """Where a node finds its router, and where `gearmon router` and `gearmon up` listen, by default."""
 
-LogLevel = Literal["error", "warn", "info", "debug", "trace"]
-LEVELS: tuple[str, ...] = get_args(LogLevel)
-"""The stderr levels, least verbose first (services/nodes/logs.py filters by them)."""
-DEFAULT_LEVEL: LogLevel = "info"
+LogLevel = Literal[LEVELS]
+"""A --log-level: the stderr levels of services/logs.py, least verbose first."""
 
 
 def _max_is_inf(value):

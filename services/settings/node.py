@@ -16,7 +16,7 @@ class NodeConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    log_level: LogLevel = Field("info", description="least severe stderr lines shown (services/nodes/logs.py)")
+    log_level: LogLevel = Field("info", description="least severe stderr lines shown (services/logs.py)")
     # None: the endpoints of the --zenoh-config file, or DEFAULT_CONNECT without a file.
     connect: Annotated[list[str] | None, Fallback(DEFAULT_CONNECT)] = Field(None, description="router endpoints")
     listen: list[str] | None = None
@@ -42,7 +42,7 @@ class NodeConfig(BaseModel):
 def _zenoh_config(**kwargs):
     # Only a node that runs opens Zenoh: reading settings (an offline command's, a test's) does not
     # import it until a Zenoh config is asked for.
-    from services.nodes.session import zenoh_config
+    from services.settings.zenoh import zenoh_config
 
     return zenoh_config(**kwargs)
 

@@ -36,7 +36,7 @@ class RecordConfig(NodeConfig):
     def _key_expression(cls, v: str) -> str:
         # zenoh's own parser says what a key expression is; a node's settings load zenoh anyway
         # (NodeConfig builds its Zenoh config), reading this module does not.
-        from services.nodes.session import key_expression
+        from services.settings.zenoh import key_expression
 
         key_expression(v)
         return v

@@ -21,7 +21,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 from services.errors import UsageError, make_directory
-from services.nodes.logs import progress_enabled
+from services.logs import progress_enabled
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -23,8 +23,8 @@ import sys
 import threading
 import time
 
-from services.settings.fields import DEFAULT_LEVEL, LEVELS
-
+LEVELS = ("error", "warn", "info", "debug", "trace")
+DEFAULT_LEVEL = "info"
 _RANK = {name: i for i, name in enumerate(LEVELS)}
 # Zenoh's info lines are its start-up chatter (its id, every locator): shown from debug on.
 _ZENOH_LEVEL = {"error": "error", "warn": "warn", "info": "warn", "debug": "debug", "trace": "trace"}
