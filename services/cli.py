@@ -38,10 +38,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-# "gearmon <command>" of the command being run: how a node names itself in the lines it prints.
-program = "gearmon"
-
-
 class CliParser(argparse.ArgumentParser):
     """argparse that reports a bad argument as one clear line and exit code 2."""
 
@@ -99,13 +95,11 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         sys.stderr.write(f"gearmon: error: unknown command {name!r} (see `gearmon --help`)\n")
         return 2
-    global program
-    program = f"gearmon {name}"
     parser, module = build_parser(name)
     args = parser.parse_args(argv[1:])
     from services.logs import for_command_line
 
-    for_command_line()  # a node's settings then stamp and filter its stderr (services/logs.py)
+    for_command_line(f"gearmon {name}")  # a node's settings then stamp and filter its stderr (services/logs.py)
     try:
         code = int(module.run(args) or 0)
         sys.stdout.flush()  # here, so that a reader gone away is seen here (below), not at exit
@@ -132,8 +126,4 @@ def _reader_gone() -> int:
 
 
 if __name__ == "__main__":
-    # Run as `python -m services.cli`, this file is `__main__`, while the nodes read `program` from
-    # `services.cli`: go through that module so its `program` is the one set.
-    from services.cli import main as _main
-
-    raise SystemExit(_main())
+    raise SystemExit(main())

@@ -34,12 +34,16 @@ _PYTHON_LEVEL = {"error": logging.ERROR, "warn": logging.WARNING, "info": loggin
 _configured: str | None = None
 _zenoh_started = False
 _command_line = False  # set by the gearmon CLI: only then does configure() take over stderr
+program = "gearmon"
+"""``gearmon <command>`` of the command being run: how a node names itself in the lines it prints."""
 
 
-def for_command_line() -> None:
-    """The process is the `gearmon` command: configure() may take over its stderr and stdout."""
-    global _command_line
+def for_command_line(command: str = "gearmon") -> None:
+    """The process is the `gearmon` command ``command`` (e.g. "gearmon monitor"): configure() may
+    take over its stderr and stdout, and :data:`program` names it."""
+    global _command_line, program
     _command_line = True
+    program = command
 
 
 def utc_stamp(now: float | None = None) -> str:

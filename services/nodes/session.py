@@ -26,6 +26,7 @@ from pathlib import Path
 import zenoh
 
 from services.errors import UsageError
+from services import logs
 from services.logs import start_zenoh_log
 from services.settings.fields import DEFAULT_CONNECT
 from services.settings.zenoh import endpoints_of, zenoh_reason
@@ -54,11 +55,9 @@ WAITING_EVERY_S = 10.0
 
 
 def _say_waiting(config: zenoh.Config, waited: float) -> None:
-    from services import cli
-
     mode = json.loads(config.get_json("mode"))
     where = ", ".join(endpoints_of(config, "connect", mode)) or "(no connect endpoint: scouting)"
-    sys.stderr.write(f"{cli.program}: waiting for the router at {where}: not connected after {waited:.0f} s "
+    sys.stderr.write(f"{logs.program}: waiting for the router at {where}: not connected after {waited:.0f} s "
                      f"(still trying; check that it runs and the address, certificates and access rules)\n")
     sys.stderr.flush()
     start_zenoh_log()  # from now on, Zenoh says why (a refused certificate, an access rule)
