@@ -1,4 +1,7 @@
-"""Thin node shells around the pure core, and the `gearmon` command line."""
+"""The gearmon service, in layers (docs/architecture.md, enforced by tests/test_layering.py):
+errors.py and logs.py; settings/ and the libraries (measurements/, recording/, viewer/,
+monitoring/), none of which imports a shell; the shells, nodes/ (one Zenoh process each) and tools/
+(the offline commands); cli.py, the `gearmon` command line."""
 
 from functools import lru_cache
 
