@@ -17,6 +17,9 @@ setting left None that something else fills says what in its :class:`Fallback`).
     services/settings/monitor.py   the monitor (and what analyze shares with it)
     services/settings/up.py        `gearmon up`
     services/settings/view.py      `gearmon view`
+    services/settings/record.py    `gearmon record` (not imported here: its defaults are the writer's, which loads mcap)
+    services/settings/zenoh.py     a node's settings as a zenoh.Config; endpoint and key-expression checks
+                                   (not imported here: it loads zenoh)
 
 Importing this package loads no zenoh (a node's Zenoh config is built when asked for).
 """
@@ -182,7 +185,8 @@ def features_help() -> str:
 __all__ = [
     "DEFAULT_CONNECT", "DEFAULT_LEVEL", "LEVELS", "SECTIONS", "STREAM_RATE_HELP", "AlarmsConfig", "DetectorFile",
     "Fallback", "FileSource", "GearboxIdSetting", "GearboxPattern", "IngestConfig", "LogLevel", "MonitorNodeConfig",
-    "NodeConfig", "Realism", "ReplayConfig", "RouterConfig", "SimConfig", "Speed", "UpConfig", "add_config_argument",
+    "NodeConfig", "Realism", "ReplayConfig", "RouterConfig", "SimConfig", "Speed", "UpConfig", "ViewConfig",
+    "add_config_argument",
     "add_log_level_argument", "add_realism_arguments", "default_help", "default_text", "features_help", "load", "read_baseline",
     "read_toml", "realism_from_args", "resolve_geometry", "section_model",
 ]
