@@ -14,7 +14,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict
 
 from diagnostics.baseline import Baseline
-from diagnostics.charts import ChartPoint, ChartSpec, ControlChart
+from diagnostics.charts import PlottedPoint, ChartSpec, ControlChart
 from diagnostics.events import AlarmEvent, ChartEvent
 
 
@@ -78,7 +78,7 @@ class AlarmTransitions:
                     events.append(self._transition(key, point, window_index, start, end))
         return events
 
-    def _transition(self, key: tuple[str, str], point: ChartPoint, index: int, start: int, end: int) -> AlarmEvent:
+    def _transition(self, key: tuple[str, str], point: PlottedPoint, index: int, start: int, end: int) -> AlarmEvent:
         """The alarm event of a chart that has just changed state; records the new state."""
         name, label = key
         self._out[key] = point.out_of_control

@@ -2,7 +2,7 @@
 
 One small class per chart. The constructor arguments are stored under the same public names, the
 running state is private (``_reset()`` clears it), ``update(x)`` returns an immutable
-:class:`ChartPoint`, and ``state()`` / ``Cls.from_state(d)`` round-trip the chart through JSON
+:class:`PlottedPoint`, and ``state()`` / ``Cls.from_state(d)`` round-trip the chart through JSON
 exactly, so a restarted monitor produces the same next points, to the bit.
 
 References
@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from diagnostics.errors import ObservationError, ParameterError, StateError
 
 __all__ = [
-    "ChartPoint",
+    "PlottedPoint",
     "ControlChart",
     "ShewhartChart",
     "EwmaChart",
@@ -51,8 +51,8 @@ __all__ = [
 
 
 @dataclass(frozen=True, slots=True)
-class ChartPoint:
-    """One plotted point of a chart.
+class PlottedPoint:
+    """One plotted point of a chart (on the wire, a point of a gearbox's chart is schemas.messages.ChartPoint).
 
     ``i`` counts points from 1. ``lcl`` is ``None`` for an upper one-sided chart. ``direction`` is
     ``"above"`` / ``"below"`` when out of control on that side (``None`` otherwise, or for a run
@@ -320,7 +320,7 @@ class ShewhartChart(ControlChart):
         self._pending: list[float] = []
         self._history: deque[float] = deque(maxlen=_HISTORY)
 
-    def update(self, x: float) -> ChartPoint | None:
+    def update(self, x: float) -> PlottedPoint | None:
         x = self._observation(x)
         if self.subgroup > 1:
             self._pending.append(x)
@@ -336,7 +336,7 @@ class ShewhartChart(ControlChart):
         else:
             direction = None
         if not self._rule_names:
-            return ChartPoint(self._i, x, x, self.mu0, self._ucl, self._lcl,
+            return PlottedPoint(self._i, x, x, self.mu0, self._ucl, self._lcl,
                               direction is not None, direction)
         self._history.append((x - self.mu0) / self._sigma_x)
         u = list(self._history)
@@ -347,7 +347,7 @@ class ShewhartChart(ControlChart):
                 fired.append(name)
                 if direction is None and side != "none":
                     direction = side
-        return ChartPoint(self._i, x, x, self.mu0, self._ucl, self._lcl, bool(fired), direction,
+        return PlottedPoint(self._i, x, x, self.mu0, self._ucl, self._lcl, bool(fired), direction,
                           {"rules": fired})
 
     def _running(self) -> dict[str, Any]:
@@ -424,7 +424,7 @@ class EwmaChart(ControlChart):
             w *= ewma_fir_factor(i, self.fir_f)
         return w
 
-    def update(self, x: float) -> ChartPoint:
+    def update(self, x: float) -> PlottedPoint:
         x = self._observation(x)
         self._i += 1
         self._z = z = self.lam * x + (1.0 - self.lam) * self._z
@@ -437,7 +437,7 @@ class EwmaChart(ControlChart):
         else:
             direction = None
         lcl = self.mu0 - w if self.sided == "two" else None
-        return ChartPoint(self._i, x, z, self.mu0, ucl, lcl, direction is not None, direction)
+        return PlottedPoint(self._i, x, z, self.mu0, ucl, lcl, direction is not None, direction)
 
     def _running(self) -> dict[str, Any]:
         return {"i": self._i, "z": self._z}
@@ -490,7 +490,7 @@ class CusumChart(ControlChart):
         self._c_plus = self._c_minus = self.head_start * self.sigma
         self._n_plus = self._n_minus = 0
 
-    def update(self, x: float) -> ChartPoint:
+    def update(self, x: float) -> PlottedPoint:
         x = self._observation(x)
         self._i += 1
         cp = self._c_plus + (x - self.mu0 - self._K)
@@ -513,7 +513,7 @@ class CusumChart(ControlChart):
             direction = None
         extra = {"c_plus": cp, "c_minus": cm, "n_plus": self._n_plus, "n_minus": self._n_minus}
         statistic = cp if (cp >= cm or not two) else -cm
-        point = ChartPoint(self._i, x, statistic, 0.0, self._H, -self._H if two else None,
+        point = PlottedPoint(self._i, x, statistic, 0.0, self._H, -self._H if two else None,
                            direction is not None, direction, extra)
         if direction is not None and self.reset:
             i = self._i

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from diagnostics.baseline import Baseline
-from diagnostics.charts import ChartPoint
+from diagnostics.charts import PlottedPoint
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class ChartEvent:
     window_index: int
     feature: str
     chart: str
-    point: ChartPoint
+    point: PlottedPoint
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from diagnostics.charts import (
     CHARTS,
-    ChartPoint,
+    PlottedPoint,
     ChartSpec,
     ControlChart,
     CusumChart,
@@ -133,7 +133,7 @@ def test_contract_reset_params_and_point(name):
     assert run(clone, xs) == first
     assert any(p.out_of_control for p in first)
     p = first[0]
-    assert isinstance(p, ChartPoint) and p.i == 1
+    assert isinstance(p, PlottedPoint) and p.i == 1
     assert [q.i for q in first] == list(range(1, len(first) + 1))
     d = p.to_dict()
     assert json.loads(json.dumps(d)) == d
