@@ -11,44 +11,37 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
+from pydantic_core import PydanticUndefined
 
-from diagnostics.charts import ChartSpec
-from schemas.geometry import PAPER_POINTS_PER_REVOLUTION, PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ, PAPER_TEETH, PAPER_WINDOW
+from diagnostics.monitor_config import MonitorConfig
+from schemas.geometry import PAPER_POINTS_PER_REVOLUTION, PAPER_SAMPLE_RATE, PAPER_SHAFT_HZ
 
 FORMAT = "gearmon-detector/1"
 
 
-class DetectorPreset(BaseModel):
-    """A detector design: the MonitorConfig fields it sets, its design ARL0 and its measured figures."""
+def _monitor_field(name: str, description: str, *, required: bool = False, optional: bool = False,
+                   default: Any = PydanticUndefined) -> tuple[Any, Any]:
+    """MonitorConfig's field ``name`` as a preset holds it: its type and bounds, MonitorConfig's
+    default unless the preset needs its own (``required``; ``optional``: None allowed, and the
+    default; ``default``), and the preset's description."""
+    info = MonitorConfig.model_fields[name]
+    annotation = Annotated[info.annotation, *info.metadata] if info.metadata else info.annotation
+    if required:
+        return annotation, Field(description=description)
+    if optional:
+        return annotation | None, Field(None, description=description)
+    if default is PydanticUndefined:
+        default = info.get_default(call_default_factory=True)
+    return annotation, Field(default, description=description)
+
+
+class DetectorDesign(BaseModel):
+    """What every detector preset does with its fields (:data:`DetectorPreset` holds them)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-    format: Literal["gearmon-detector/1"] = Field(FORMAT, description="file format and version")
-    name: str = Field(min_length=1, description="short name, e.g. crack-signature")
-    description: str = Field("", description="what the detector looks for and how it was designed")
-    features: list[str] = Field(min_length=1, description="diagnostics.monitor feature names")
-    charts: list[ChartSpec] = Field(min_length=1, description="chart specs, applied to every feature (per tooth)")
-    learn_windows: int = Field(ge=2, description="phase I windows that design the baseline")
-    arl0: float = Field(gt=1.0, description="in-control ARL of the whole detector (every chart together), windows")
-    window: int = Field(PAPER_WINDOW, ge=2, description="samples per window (at sample_rate and shaft_hz)")
-    teeth: int = Field(PAPER_TEETH, ge=1, description="pinion teeth (per-tooth features chart one bank of this many)")
-    shaft_hz: float | None = Field(
-        None, gt=0, description=f"nominal pinion speed (Hz) of the design (None: the paper's {PAPER_SHAFT_HZ:g})"
-    )
-    sample_rate: float | None = Field(
-        None, gt=0, description=f"sample rate (Hz) of the design (None: the paper's {PAPER_SAMPLE_RATE:g}); "
-        "at another rate the window keeps its length in revolutions"
-    )
-    points_per_revolution: int = Field(PAPER_POINTS_PER_REVOLUTION, ge=8, description="angle-domain points per revolution")
-    signature: list[float] | None = Field(
-        None, description="crack_signature: the TSA change per unit crack fraction (points_per_revolution values)"
-    )
-    measured: dict[str, Any] = Field(
-        default_factory=dict, description="what the design was measured to do (runs, delays, false alarms)"
-    )
 
     @model_validator(mode="after")
     def _makes_a_monitor(self):
@@ -75,13 +68,39 @@ class DetectorPreset(BaseModel):
             fields["signature"] = list(self.signature)
         return fields
 
-    def monitor_config(self):
-        from diagnostics.monitor import MonitorConfig
-
+    def monitor_config(self) -> MonitorConfig:
         return MonitorConfig.model_validate(self.monitor_fields())
 
     def dumps(self) -> str:
         return json.dumps(self.model_dump(mode="json"), indent=2) + "\n"
+
+
+# A detector design: the MonitorConfig fields it sets (their types and bounds are MonitorConfig's),
+# its design ARL0 and its measured figures, in the order of the file.
+DetectorPreset = create_model(
+    "DetectorPreset",
+    __base__=DetectorDesign,
+    __doc__="A detector design: the MonitorConfig fields it sets, its design ARL0 and its measured figures.",
+    format=(Literal["gearmon-detector/1"], Field(FORMAT, description="file format and version")),
+    name=(str, Field(min_length=1, description="short name, e.g. crack-signature")),
+    description=(str, Field("", description="what the detector looks for and how it was designed")),
+    features=_monitor_field("features", "diagnostics.monitor feature names", required=True),
+    charts=_monitor_field("charts", "chart specs, applied to every feature (per tooth)", required=True),
+    learn_windows=_monitor_field("learn_windows", "phase I windows that design the baseline", required=True),
+    arl0=(float, Field(gt=1.0, description="in-control ARL of the whole detector (every chart together), windows")),
+    window=_monitor_field("window", "samples per window (at sample_rate and shaft_hz)"),
+    teeth=_monitor_field("teeth", "pinion teeth (per-tooth features chart one bank of this many)"),
+    shaft_hz=_monitor_field(
+        "shaft_hz", f"nominal pinion speed (Hz) of the design (None: the paper's {PAPER_SHAFT_HZ:g})", optional=True),
+    sample_rate=_monitor_field(
+        "sample_rate", f"sample rate (Hz) of the design (None: the paper's {PAPER_SAMPLE_RATE:g}); "
+        "at another rate the window keeps its length in revolutions", optional=True),
+    points_per_revolution=_monitor_field(
+        "points_per_revolution", "angle-domain points per revolution", default=PAPER_POINTS_PER_REVOLUTION),
+    signature=_monitor_field(
+        "signature", "crack_signature: the TSA change per unit crack fraction (points_per_revolution values)"),
+    measured=(dict[str, Any], Field(default_factory=dict, description="what the design was measured to do (runs, delays, false alarms)")),
+)
 
 
 def load_detector(path: str | Path) -> DetectorPreset:
