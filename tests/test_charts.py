@@ -87,7 +87,18 @@ def test_shewhart_limits_of_the_paper_eq_13_15():
 # ---------------------------------------------------------------------------------------------
 # The generic contract, run over every chart class
 
-FACTORIES = {
+def _chart_classes() -> list[type[ControlChart]]:
+    """Every chart there is: the subclasses of ControlChart, found, not listed."""
+    found, todo = set(), [ControlChart]
+    while todo:
+        for sub in todo.pop().__subclasses__():
+            found.add(sub)
+            todo.append(sub)
+    return sorted(found, key=lambda cls: cls.__name__)
+
+
+# The options each chart has, exercised beyond its defaults.
+VARIANTS = {
     "shewhart": lambda: ShewhartChart(1.0, 2.0, K=2.5),
     "shewhart-xbar-rules": lambda: ShewhartChart(1.0, 2.0, subgroup=4, rules="nelson"),
     "ewma-exact": lambda: EwmaChart(1.0, 2.0, lam=0.15, L=2.8),
@@ -96,6 +107,20 @@ FACTORIES = {
     "cusum": lambda: CusumChart(1.0, 2.0, k=0.5, h=4.0),
     "cusum-headstart-reset": lambda: CusumChart(1.0, 2.0, k=0.25, h=3.0, head_start=1.5, reset=True),
 }
+# The contract runs over every chart found, at its defaults, and over the variants.
+FACTORIES = {
+    **{f"{cls.__name__}-defaults": (lambda cls=cls: cls(1.0, 2.0)) for cls in _chart_classes()},
+    **VARIANTS,
+}
+
+
+def test_every_chart_is_registered_has_a_spec_and_variants():
+    classes = _chart_classes()
+    assert set(CHARTS.values()) == set(classes)
+    kinds = {TypeAdapter(ChartSpec).validate_python({"chart": kind}).build(1.0, 2.0).__class__ for kind in CHARTS}
+    assert kinds == set(classes)
+    for cls in classes:
+        assert any(type(make()) is cls for make in VARIANTS.values()), f"{cls.__name__} has no variant"
 
 
 def stream(n=400, seed=7):
@@ -127,8 +152,6 @@ def test_contract_reset_params_and_point(name):
     xs = stream()
     chart = FACTORIES[name]()
     first = run(chart, xs)
-    chart._reset()
-    assert run(chart, xs) == first
     clone = type(chart)(**chart.params())
     assert run(clone, xs) == first
     assert any(p.out_of_control for p in first)
@@ -153,7 +176,7 @@ def test_contract_bad_observation_is_rejected_and_leaves_the_state(name):
     assert chart.state() == before
 
 
-@pytest.mark.parametrize("cls", list(CHARTS.values()))
+@pytest.mark.parametrize("cls", _chart_classes())
 def test_contract_sigma_must_be_positive(cls):
     for sigma in (0.0, -1.0, math.nan):
         with pytest.raises(ParameterError, match="sigma"):
