@@ -56,6 +56,15 @@ class AlarmTransitions:
         """(feature, chart) -> whether that chart is out of control now."""
         return dict(self._out)
 
+    def assume(self, raised: dict[tuple[str, str], bool]) -> None:
+        """Take which charts are out of control as given: (feature, chart) -> out, as another
+        monitor of the same stream last published its transitions (a takeover whose data since the
+        last state was not all kept); the next transition is computed against it, so that none is
+        repeated and none lost. Charts not here are ignored."""
+        for key, out in raised.items():
+            if key in self._out:
+                self._out[key] = bool(out)
+
     def update(self, window_index: int, start: int, end: int, values: dict[str, float]) -> list:
         """The chart points and alarm transitions of one window's features (a value that is not
         finite is not charted)."""

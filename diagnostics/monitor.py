@@ -231,6 +231,11 @@ class ConditionMonitor:
         """(feature, chart) -> whether that chart is out of control now."""
         return self._alarms.active()
 
+    def assume_alarms(self, raised: dict[tuple[str, str], bool]) -> None:
+        """(feature, chart) -> out of control, as the stream's previous monitor published it: see
+        AlarmTransitions.assume."""
+        self._alarms.assume(raised)
+
     # -- streaming ------------------------------------------------------------------------------
 
     def push(self, first_index: int, samples: np.ndarray, tach_indices: np.ndarray | None = None) -> list[Event]:

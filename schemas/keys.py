@@ -9,6 +9,11 @@
     gearmon/<gearbox>/state          queryable: MonitorState (JSON)
     gearmon/<gearbox>/source         queryable: Source (JSON), what produces the gearbox's data
     gearmon/node/<role>/<node>       liveliness token of a running node
+    gearmon/@group/<group>/member/<member>    liveliness token of a monitor group's member
+    gearmon/@group/<group>/replica/<gearbox>  MonitorState (JSON): the owner's state, for its standby
+
+``@group`` is a verbatim chunk: no wildcard matches it, so ``gearmon/**`` (a recorder, a viewer)
+never receives a group's replicas; only a subscriber that names the group does.
 
 ``<gearbox>`` may be a pattern wherever a subscriber is declared: ``*`` (any gearbox), a zenoh chunk
 pattern such as ``gb-$*``, or the shell-style ``gb-*`` (converted to ``gb-$*``).
@@ -130,3 +135,14 @@ def gearbox_of(key: str) -> str:
 def topic_of(key: str) -> str:
     """The message kind of a concrete gearmon key: 'accel', 'tach', 'feature', 'chart', 'alarm', 'status', 'state', 'source'."""
     return _parts(key)[2]
+
+
+GROUP_PREFIX = f"{ROOT}/@group"
+
+
+def group_member(group: str, member: str = "*") -> str:
+    return f"{GROUP_PREFIX}/{group}/member/{member}"
+
+
+def group_replica(group: str, gearbox: str = "*") -> str:
+    return f"{GROUP_PREFIX}/{group}/replica/{gearbox}"

@@ -153,6 +153,12 @@ class Alarm(Message):
     severity: Severity = Field(
         ..., description="'alarm' for a raised machine alarm, 'warning' for a cleared one (back in control)."
     )
+    member: str | None = Field(
+        None, description="Monitor group: the member (node id) that published it; absent outside a group.")
+    term: int | None = Field(
+        None, ge=1, description="Monitor group: the publisher's ownership term of the gearbox (1 for its first "
+        "owner, one more at each change of owner); two members that both publish for a gearbox (a network "
+        "partition) are told apart by member, the later owner by the larger term.")
 
     def line(self) -> str:
         """The alarm as one line a person reads (`gearmon up`, `gearmon analyze`, the viewer's log):
@@ -184,7 +190,29 @@ NODE_COUNTERS = {
     "derived_locks": "monitor, derived tach: times the mesh harmonic was found and followed",
     "derived_lost_locks": "monitor, derived tach: times it was lost (the synchronous features pause)",
     "derived_failed_searches": "monitor, derived tach: searches (8 revolutions each) that found no harmonic",
+    "takeovers": "monitor group: times this gearbox was taken over by the member that publishes the status",
+    "takeovers_without_replica": "monitor group: takeovers with no state of the previous owner (restarted from "
+                                 "the state dir, or phase I again)",
+    "handover_missed_samples": "monitor group: samples not carried over at takeovers (after the last replica, "
+                               "before the oldest message kept)",
+    "handover_missed_windows": "monitor group: windows those samples would have made",
+    "handover_replayed_chunks": "monitor group: accel chunks replayed at takeovers from the standby's copy",
 }
+
+
+class GroupMembership(BaseModel):
+    """Where a monitor stands in its monitor group (``gearmon monitor --group``), in its status."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, json_schema_serialization_defaults_required=True)
+
+    name: str = Field(..., description="The group's name.")
+    member: str = Field(..., description="This member's id (its node id).")
+    term: int = Field(..., ge=1, description="This member's ownership term of the gearbox (see Alarm.term).")
+    members: int = Field(..., ge=1, description="Live members of the group as this member sees them, itself included.")
+    owned: list[str] = Field(default_factory=list, description="Every gearbox this member owns (monitors).")
+    standby: list[str] = Field(
+        default_factory=list, description="Every gearbox this member stands by for: it keeps the owner's replica "
+        "and the recent data, to take over when the owner goes.")
 
 
 class NodeStatus(Message):
@@ -212,6 +240,8 @@ class NodeStatus(Message):
     )
     last_index: int | None = Field(None, description="Last sample index seen or produced (absent before the first).")
     wall_time_s: float = Field(..., description="Unix time (s) when the status was published.")
+    group: GroupMembership | None = Field(
+        None, description="A monitor in a monitor group: the group, this member, what it owns and stands by for.")
 
 
 class MonitorState(Message):
@@ -229,6 +259,8 @@ class MonitorState(Message):
         False, description="The gearbox's source said it stopped (a simulator's 'stopped' status) and has sent no "
         "accel since: its silence is the end of a stream, not a dead sensor (a restarted monitor does not report it stale).",
     )
+    term: int | None = Field(
+        None, ge=1, description="Monitor group: the ownership term of the member that made this state (Alarm.term).")
 
 
 class Source(Message):

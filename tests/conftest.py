@@ -36,7 +36,7 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 # A single long test elsewhere carries @pytest.mark.slow itself.
 SLOW_MODULES = {
     "test_alarm_once_across_restart", "test_analyze", "test_cli_charts", "test_cli_model", "test_detector", "test_ecosystem", "test_faults",
-    "test_fuzz_live", "test_gearbox_ids", "test_ingest", "test_monitor_state_dir", "test_recover_resync",
+    "test_fuzz_live", "test_gearbox_ids", "test_group_failover", "test_ingest", "test_monitor_state_dir", "test_recover_resync",
     "test_reliability_bad_input", "test_reliability_loss", "test_reliability_soak", "test_security",
     "test_sim_samples", "test_source", "test_stale_after_restart", "test_stream", "test_stream_scaleout",
     "test_stream_up", "test_study", "test_view_live",

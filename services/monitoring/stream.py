@@ -88,6 +88,9 @@ class GearboxStream:
         self.seen_at: float | None = None  # the caller's clock when the stream was made or last heard
         self.source_stopped = False  # the source said it stopped and sent nothing since
         self.silent = False  # no accel for the stale-after period: the sensor fault "stale"
+        # A monitor group's member: its id and its ownership term of the gearbox, in every alarm.
+        self.member: str | None = None
+        self.term: int | None = None
 
     @classmethod
     def restored(cls, saved: MonitorState, node: str, config_for_rate=None) -> GearboxStream:
@@ -96,6 +99,7 @@ class GearboxStream:
         monitor = ConditionMonitor.from_state(saved.monitor)
         stream = cls(saved.gearbox, monitor, node, config_for_rate=config_for_rate)
         stream.source_stopped = saved.source_stopped
+        stream.term = saved.term
         core = monitor.counters
         total = {k: int(v) for k, v in saved.counters.items()}
         if "stale" not in saved.monitor.get("counters", {}):
@@ -311,7 +315,7 @@ class GearboxStream:
                     window_index=event.window_index, window_start_s=event.start_sample / fs,
                     window_end_s=event.end_sample / fs, statistic=event.statistic, cl=event.cl,
                     ucl=event.ucl, lcl=event.lcl, direction=event.direction,
-                    transition=event.transition, severity=event.severity,
+                    transition=event.transition, severity=event.severity, member=self.member, term=self.term,
                 )))
             elif isinstance(event, SensorFaultEvent):
                 # Comes before its window's FeatureEvent, which then does not clear the fault.
@@ -338,9 +342,14 @@ class GearboxStream:
 
     # -- reporting ------------------------------------------------------------------------------
 
-    def status(self, node_counters: dict[str, int] | None = None, node_faults: list[str] | None = None) -> NodeStatus:
+    def count(self, key: str, n: int = 1) -> None:
+        """Add to one of the stream's own counters (published in its status, kept in its state)."""
+        self._counts[key] = self._counts.get(key, 0) + n
+
+    def status(self, node_counters: dict[str, int] | None = None, node_faults: list[str] | None = None,
+               group=None) -> NodeStatus:
         """The gearbox's status; ``node_counters`` and ``node_faults``: the node's own (the same in
-        every gearbox's status: ids refused, state not saved, ...)."""
+        every gearbox's status: ids refused, state not saved, ...); ``group``: its GroupMembership."""
         self.fault_changed = False
         last = self.monitor.next_index
         return NodeStatus(
@@ -348,7 +357,7 @@ class GearboxStream:
             sensor_fault=self.sensor_fault, faults=list(self.faults),
             counters={**self.counters, **self._derived_tach_counters(), **(node_counters or {})},
             node_faults=list(node_faults or ()),
-            last_index=None if last is None else last - 1, wall_time_s=time.time(),
+            last_index=None if last is None else last - 1, wall_time_s=time.time(), group=group,
         )
 
     def _derived_tach_counters(self) -> dict[str, int]:
@@ -366,6 +375,7 @@ class GearboxStream:
             gearbox=self.gearbox, node=self.node, phase=self.monitor.phase,
             baseline=None if baseline is None else baseline.model_dump(mode="json"),
             monitor=self.monitor.state(), counters=self.counters, source_stopped=self.source_stopped,
+            term=self.term,
         )
 
 

@@ -42,6 +42,7 @@ from pydantic import ValidationError
 
 from schemas import keys
 from schemas.geometry import add_geometry_arguments, add_tach_arguments
+from schemas.messages import MonitorState
 from services.settings import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
 from services.monitoring.state_dir import StateDir, check_state_dir
 from services.monitoring.stream import GearboxStream
@@ -92,6 +93,16 @@ def configure(parser) -> None:
                         help=default_help(MonitorNodeConfig, "evict_after",
                                           "wall seconds without accel after which a gearbox is dropped: at once if "
                                           "it never made a window, else when a new gearbox needs its place"))
+    parser.add_argument("--group", default=None, metavar="NAME",
+                        help="a monitor group: the monitors of one group (same NAME and --gearbox) share the "
+                        "gearboxes among them, each owned by one, and take over those of a member that stops "
+                        "or dies, with its state (docs/streaming.md, 'A monitor group')")
+    parser.add_argument("--replica-period", type=float, default=None, metavar="S",
+                        help=default_help(MonitorNodeConfig, "replica_period",
+                                          "group: wall seconds between the state replicas sent to a gearbox's standby"))
+    parser.add_argument("--handover-wait", type=float, default=None, metavar="S",
+                        help=default_help(MonitorNodeConfig, "handover_wait",
+                                          "group: wall seconds a new owner waits for its predecessor's state"))
     add_session_arguments(parser)
     add_config_argument(parser)
 
@@ -141,6 +152,7 @@ class MonitorNode:
         self._order: list[str] = []  # gearboxes in the order first seen, for housekeeping
         self._cursor = -1
         self._baseline = None
+        self.group = None  # the services.nodes.monitor_group.MonitorGroup of a --group member
         if config.baseline is not None:
             self._baseline = config.load_baseline()
         self.state_dir = None if config.state_dir is None else StateDir(config.state_dir)
@@ -152,9 +164,9 @@ class MonitorNode:
     def _say(self, text: str) -> None:
         print(f"gearmon monitor {self.node}: {text}", file=sys.stderr, flush=True)
 
-    def stream(self, gearbox: str) -> GearboxStream | None:
-        """The stream of ``gearbox``, created (or restored from the state dir) on first sight;
-        None for a key whose gearbox id is not valid (counted in ``ignored_keys``)."""
+    def stream(self, gearbox: str, saved: MonitorState | None = None) -> GearboxStream | None:
+        """The stream of ``gearbox``, created (restored from ``saved``, else from the state dir) on
+        first sight; None for a key whose gearbox id is not valid (counted in ``ignored_keys``)."""
         stream = self.streams.get(gearbox)
         if stream is not None:
             return stream
@@ -174,7 +186,12 @@ class MonitorNode:
         from diagnostics.monitor import ConditionMonitor
 
         stream = None
-        if self.state_dir is not None:
+        if saved is not None:
+            try:
+                stream = GearboxStream.restored(saved, self.node, config_for_rate=self.config_for_rate)
+            except (DiagnosticsError, ValueError) as exc:
+                self._say(f"{gearbox}: ignoring an unusable state of {saved.node}: {exc}")
+        elif self.state_dir is not None:
             path = self.state_dir.state_path(gearbox)
             try:
                 saved = self.state_dir.load(gearbox)
@@ -235,6 +252,18 @@ class MonitorNode:
     def evict(self, stream: GearboxStream, why: str) -> None:
         """Stop watching a gearbox: its state saved (if it made a window), its keys and publishers
         released. Data that comes again makes it anew (restored from the saved state)."""
+        self.drop(stream)
+        self.node_counters["gearboxes_evicted"] += 1
+        self._say(f"{stream.gearbox}: dropped ({why})")
+
+    def forget_routes(self, gearbox: str) -> None:
+        """Decide the routes of a gearbox's keys again at their next message."""
+        prefix = f"{keys.ROOT}/{gearbox}/"
+        for key in [k for k in self._routes if k.startswith(prefix)]:
+            del self._routes[key]
+
+    def drop(self, stream: GearboxStream) -> None:
+        """Stop watching a gearbox (see evict): saved, then its stream, routes and publishers gone."""
         g = stream.gearbox
         if stream.due():
             self.process(stream)
@@ -246,17 +275,14 @@ class MonitorNode:
         if index <= self._cursor:
             self._cursor -= 1
         self._outbox = [item for item in self._outbox if item[0] is not stream]
+        self.forget_routes(g)
         prefix = f"{keys.ROOT}/{g}/"
-        for key in [k for k in self._routes if k.startswith(prefix)]:
-            del self._routes[key]
         for key in [k for k in self._publishers if k.startswith(prefix)]:
             with contextlib.suppress(Exception):
                 self._publishers.pop(key).undeclare()
         for key_expr in watched.declared:
             with contextlib.suppress(Exception):
                 self.session.undeclare(key_expr)
-        self.node_counters["gearboxes_evicted"] += 1
-        self._say(f"{g}: dropped ({why})")
 
     def evict_idle(self, now: float) -> None:
         """Drop the gearboxes that never made a window and have sent nothing for evict_after (one
@@ -308,6 +334,13 @@ class MonitorNode:
             return route
         topic_start = key.rfind("/")
         topic, gearbox = key[topic_start + 1:], key[len(keys.ROOT) + 1:topic_start]
+        if self.group is not None and topic != "status":
+            route = self.group.route(topic, gearbox)
+            if route != "own":  # another member's gearbox (kept if this one stands by), or output
+                if len(self._routes) < MAX_ROUTES:
+                    self._routes[key] = route
+                return route
+            # this member owns the gearbox: its stream, as without a group
         if topic == "status":
             stream = self.streams.get(gearbox)
         elif topic in ("accel", "tach"):
@@ -340,6 +373,8 @@ class MonitorNode:
                     self.process(stream)
             elif topic == "tach":
                 stream.accept_tach(payload)
+            elif topic == "hold":
+                stream(payload, now)  # a monitor group's copy of a gearbox another member owns
             elif stream.accept_status(payload):
                 # The stream ended on purpose: what the monitor still holds (a derived tach's
                 # delay) is windowed now, as analyze does at the end of its input.
@@ -452,7 +487,8 @@ class MonitorNode:
 
     def publish_status(self, stream: GearboxStream) -> None:
         faults = [] if self.save_error is None else [self.save_error]
-        status = stream.status(self.node_counters, faults)
+        group = None if self.group is None else self.group.membership(stream)
+        status = stream.status(self.node_counters, faults, group)
         self.publisher(keys.status(stream.gearbox), express=True).put(status.model_dump_json())
 
     def save_transitions(self) -> None:
@@ -468,6 +504,8 @@ class MonitorNode:
         no file behind to slow every restart)."""
         if self.state_dir is not None and stream.monitor.counters["windows"] > 0:
             self._write(self.state_dir.state_path(stream.gearbox), stream.state().model_dump_json())
+        if self.group is not None:
+            self.group.replicate(stream)  # the standby's copy too (at every save: transitions included)
 
     def _write(self, path: Path, text: str) -> None:
         """Queue a state or baseline file for the state dir's writer thread (its outcome is reported
@@ -522,12 +560,21 @@ def main(config: MonitorNodeConfig, stop: threading.Event | None = None) -> int:
     pattern = config.gearbox
     with open_session(config.zenoh()) as session:
         monitor = MonitorNode(config, session, node)
-        monitor.restore_saved(time.monotonic())  # a saved gearbox that never returns goes stale too
+        if config.group is None:
+            # A saved gearbox that never returns goes stale too. A group member owns only what the
+            # group gives it: its state dir is read when it comes to own a gearbox.
+            monitor.restore_saved(time.monotonic())
         # One subscriber for accel and tach keeps their arrival order (a block's tach before its samples).
         inbox = session.declare_subscriber(
             f"{keys.ROOT}/{pattern}/*", zenoh.handlers.FifoChannel(INBOX), allowed_origin=zenoh.Locality.REMOTE
         )
         queries = session.declare_queryable(keys.state(pattern), zenoh.handlers.FifoChannel(64))
+        group = None
+        if config.group is not None:
+            from services.nodes.monitor_group import MonitorGroup
+
+            group = MonitorGroup(monitor, session, config.group, config.replica_period, config.handover_wait)
+            group.start()
         # Declared last: whoever sees the token finds the subscriber and the queryable already there.
         token = session.liveliness().declare_token(keys.node_token("monitor", node))
         monitor._say(f"watching {keys.accel(pattern)}")
@@ -549,6 +596,8 @@ def main(config: MonitorNodeConfig, stop: threading.Event | None = None) -> int:
                 monitor.flush_all()
                 monitor.answer(query)
             monitor.housekeeping(now)
+            if group is not None:
+                group.poll(now)
             monitor.save_transitions()
             monitor.report_saves()
             if now >= next_watch:
@@ -563,6 +612,8 @@ def main(config: MonitorNodeConfig, stop: threading.Event | None = None) -> int:
         monitor.send()
         for stream in monitor.streams.values():
             monitor.save(stream)
+        if group is not None:
+            group.leave()  # the last replicas to the standbys, then the member's token goes
         monitor.close_state_dir()
         for stream in monitor.streams.values():
             monitor.publish_status(stream)

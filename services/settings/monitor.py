@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from schemas.geometry import Geometry, GeometrySettings, TachSettings, window_samples
 from services.errors import UsageError
@@ -67,6 +67,26 @@ class MonitorNodeConfig(NodeConfig, GeometrySettings, TachSettings):
         60.0, gt=0.0, description="wall seconds without accel after which a gearbox may be dropped: at once if it "
         "never made a window, else when a new gearbox needs its place",
     )
+    group: str | None = Field(
+        None, description="a monitor group: the monitors of one group share the gearboxes of their pattern and "
+        "take over those of a member that goes (docs/streaming.md)",
+    )
+    replica_period: float = Field(
+        0.5, gt=0.0, description="group: wall seconds between the replicas of a gearbox's state sent to its standby",
+    )
+    handover_wait: float = Field(
+        2.0, gt=0.0, description="group: wall seconds a new owner waits for its predecessor's state before it "
+        "starts from its state dir (or phase I); the data meanwhile is kept and replayed",
+    )
+
+    @field_validator("group")
+    @classmethod
+    def _group(cls, v: str | None) -> str | None:
+        from schemas import keys
+
+        if v is not None and not keys.is_gearbox_id(v):
+            raise ValueError(f"group name {v!r} must be 1-64 characters of letters, digits, '_', '.', '-'")
+        return v
 
     @model_validator(mode="after")
     def _learn_or_baseline(self):
