@@ -190,21 +190,40 @@ def check_against_reference(fleet: Fleet, observer: Observer, chunks: int) -> No
         assert len(alarms) == len(set(alarms)), f"{g}: a transition published twice"
 
 
+def start_group(port: int, group: str, n: int, tmp_path, gearboxes: list[str], cracked: set[str], onset: int):
+    """The observer, ``n`` members of ``group`` (each its own state dir) all alive, then the fleet,
+    until every gearbox is owned by exactly one member in phase monitoring: (observer, members,
+    fleet, the live member ids)."""
+    observer = Observer(port)
+    members = [Node(member_args(port, group, str(tmp_path / f"state-{i}")), tmp_path, name=f"member-{i}").start()
+               for i in range(n)]
+    assert wait_for(lambda: len(members_alive(port, group)) == n, 30), [m.stderr() for m in members]
+    fleet = Fleet(port, gearboxes, cracked, onset).start()
+    live = members_alive(port, group)
+    if not wait_for(lambda: owned_by_one_member_each(observer, gearboxes, live, 0.0), 30):
+        fleet.stop()
+        raise AssertionError((observer.latest(), [m.stderr() for m in members]))
+    return observer, members, fleet, live
+
+
+def all_windows_out(fleet: Fleet, observer: Observer) -> int:
+    """Once the fleet has stopped: wait for every window of every gearbox; the chunks sent."""
+    chunks = fleet.sent
+    windows = chunks * CHUNK // WINDOW
+    assert wait_for(lambda: all(len(observer.features[g]) >= windows for g in fleet.gearboxes), 30), \
+        (chunks, windows, {g: (len(observer.features[g]), observer.latest().get(g, {}).get("last_index"))
+                           for g in fleet.gearboxes})
+    return chunks
+
+
 def test_a_member_killed_hands_its_gearboxes_to_the_others_within_5_s_with_their_state(tmp_path):
     port = free_port()
     gearboxes = [f"gb-{i:02d}" for i in range(30)]
     cracked = set(gearboxes[::3])
     with Node(["router", "--listen", f"tcp/127.0.0.1:{port}"], tmp_path) as router:
         assert wait_for(lambda: "listening" in router.stderr(), 10)
-        observer = Observer(port)
-        members = [Node(member_args(port, "g1", str(tmp_path / f"state-{i}")), tmp_path, name=f"member-{i}").start()
-                   for i in range(3)]
-        assert wait_for(lambda: len(members_alive(port, "g1")) == 3, 30), [m.stderr() for m in members]
-        fleet = Fleet(port, gearboxes, cracked, onset=30).start()
+        observer, members, fleet, live = start_group(port, "g1", 3, tmp_path, gearboxes, cracked, onset=30)
         try:
-            live = members_alive(port, "g1")
-            assert wait_for(lambda: owned_by_one_member_each(observer, gearboxes, live, 0.0), 30), \
-                (observer.latest(), [m.stderr() for m in members])
             # Kill one member 4 s of signal in: 14 windows after the onset, transitions under way.
             assert wait_for(lambda: fleet.sent >= 400, 30)
             owners = observer.owners()
@@ -226,10 +245,8 @@ def test_a_member_killed_hands_its_gearboxes_to_the_others_within_5_s_with_their
             assert wait_for(lambda: owned_by_one_member_each(observer, gearboxes, survivors, killed_at + 0.5), 15)
             assert wait_for(lambda: fleet.sent >= 700, 30)
         finally:
-            chunks = fleet.stop()
-        windows = chunks * CHUNK // WINDOW
-        assert wait_for(lambda: all(len(observer.features[g]) >= windows for g in gearboxes), 30), \
-            (chunks, windows, {g: (len(observer.features[g]), observer.latest()[g]["last_index"]) for g in gearboxes})
+            fleet.stop()
+        chunks = all_windows_out(fleet, observer)
         latest = observer.latest(killed_at)
         stops = [m.stop() for m in members if m is not victim]
         fleet.close()
@@ -253,14 +270,8 @@ def test_a_member_stopped_with_sigint_hands_over_with_nothing_missed(tmp_path):
     gearboxes = [f"gb-{i:02d}" for i in range(8)]
     with Node(["router", "--listen", f"tcp/127.0.0.1:{port}"], tmp_path) as router:
         assert wait_for(lambda: "listening" in router.stderr(), 10)
-        observer = Observer(port)
-        members = [Node(member_args(port, "g2", str(tmp_path / f"state-{i}")), tmp_path, name=f"member-{i}").start()
-                   for i in range(2)]
-        assert wait_for(lambda: len(members_alive(port, "g2")) == 2, 30), [m.stderr() for m in members]
-        fleet = Fleet(port, gearboxes, set(gearboxes[::2]), onset=20).start()
+        observer, members, fleet, live = start_group(port, "g2", 2, tmp_path, gearboxes, set(gearboxes[::2]), onset=20)
         try:
-            live = members_alive(port, "g2")
-            assert wait_for(lambda: owned_by_one_member_each(observer, gearboxes, live, 0.0), 30), observer.latest()
             assert wait_for(lambda: fleet.sent >= 300, 30)
             owners = observer.owners()
             leaving_id = max(live, key=lambda m: sum(o == m for o in owners.values()))
@@ -272,9 +283,8 @@ def test_a_member_stopped_with_sigint_hands_over_with_nothing_missed(tmp_path):
             assert wait_for(lambda: owned_by_one_member_each(observer, gearboxes, {staying_id}, stopped_at + 0.5), 15)
             assert wait_for(lambda: fleet.sent >= 500, 30)
         finally:
-            chunks = fleet.stop()
-        windows = chunks * CHUNK // WINDOW
-        assert wait_for(lambda: all(len(observer.features[g]) >= windows for g in gearboxes), 30)
+            fleet.stop()
+        chunks = all_windows_out(fleet, observer)
         latest = observer.latest(stopped_at)
         staying = member_node(members, staying_id)
         assert staying.stop() == 0, staying.stderr()
@@ -295,14 +305,8 @@ def test_a_member_that_joins_takes_only_its_share(tmp_path):
     gearboxes = [f"gb-{i:02d}" for i in range(24)]
     with Node(["router", "--listen", f"tcp/127.0.0.1:{port}"], tmp_path) as router:
         assert wait_for(lambda: "listening" in router.stderr(), 10)
-        observer = Observer(port)
-        members = [Node(member_args(port, "g3", str(tmp_path / f"state-{i}")), tmp_path, name=f"member-{i}").start()
-                   for i in range(3)]
-        assert wait_for(lambda: len(members_alive(port, "g3")) == 3, 30), [m.stderr() for m in members]
-        fleet = Fleet(port, gearboxes, set(gearboxes[::3]), onset=20).start()
+        observer, members, fleet, live = start_group(port, "g3", 3, tmp_path, gearboxes, set(gearboxes[::3]), onset=20)
         try:
-            live = members_alive(port, "g3")
-            assert wait_for(lambda: owned_by_one_member_each(observer, gearboxes, live, 0.0), 30), observer.latest()
             assert wait_for(lambda: fleet.sent >= 300, 30)
             before = observer.owners()
             members.append(Node(member_args(port, "g3", str(tmp_path / "state-3")), tmp_path, name="member-3").start())
@@ -315,9 +319,8 @@ def test_a_member_that_joins_takes_only_its_share(tmp_path):
             after = observer.owners(joined_at + 0.5)
             assert wait_for(lambda: fleet.sent >= 600, 30)
         finally:
-            chunks = fleet.stop()
-        windows = chunks * CHUNK // WINDOW
-        assert wait_for(lambda: all(len(observer.features[g]) >= windows for g in gearboxes), 30)
+            fleet.stop()
+        chunks = all_windows_out(fleet, observer)
         latest = observer.latest(joined_at + 0.5)
         stops = [m.stop() for m in members]
         fleet.close()
