@@ -2,7 +2,7 @@
 #
 #   python deploy/make_certs.py deploy/certs router sim monitor record alarms view replay
 #   docker compose up --build                 # router, two simulated gearboxes, monitor, alarms, recorder
-#   docker compose -f compose.yaml -f deploy/compose.scale-out.yaml up   # two monitors split the gearboxes
+#   docker compose -f compose.yaml -f deploy/compose.scale-out.yaml up   # a group of three monitors shares them
 #
 # The router's port 7447 is published on 127.0.0.1 only; GEARMON_ROUTER_PUBLISH=0.0.0.0:7447 (or
 # an address of this host) lets other hosts connect. Every file mounted from the host must exist
@@ -60,8 +60,8 @@ services:
 
   monitor:
     <<: *gearmon
-    # This one monitor takes every gearbox; deploy/compose.scale-out.yaml makes it take gb-a* and
-    # adds a second one for gb-b*, so that no gearbox is ever monitored twice (duplicate alarms).
+    # This one monitor takes every gearbox; deploy/compose.scale-out.yaml makes it one member of a
+    # monitor group of three that share the gearboxes by themselves (each monitored exactly once).
     command: ["monitor", "--gearbox", "*", "--state-dir", "/data/state",
               "--zenoh-config", "/deploy/client.json5"]
     volumes:

@@ -136,6 +136,11 @@ def role_source(args) -> int:
                 block = source[:, idx]
             for s, pub in enumerate(pubs):
                 pub.put(accel_chunk.encode(first, FS, first / FS, block[s]))
+            if k == 0 and args.prime:
+                # Every gearbox seen once, then a pause: a monitor group's members share them out
+                # (a new owner waits handover_wait for a predecessor's state) before the run.
+                time.sleep(args.prime)
+                start += args.prime
             # The chunk holding a window's last sample: remember when it went out.
             if end // WINDOW > first // WINDOW:
                 publish_log[end // WINDOW - 1] = time.time()
@@ -265,24 +270,30 @@ class Tally:
         self._session.close()
 
 
-def wait_alive(endpoint: str, pattern: str, timeout: float = 30.0) -> None:
+def wait_alive(endpoint: str, pattern: str, timeout: float = 30.0, count: int = 1) -> None:
+    """Until ``count`` liveliness tokens match ``pattern``."""
     from services.nodes.session import open_session
     from services.settings.zenoh import zenoh_config
 
     deadline = time.monotonic() + timeout
     with open_session(zenoh_config(connect=[endpoint])) as session:
         while time.monotonic() < deadline:
-            if list(session.liveliness().get(pattern, timeout=1.0)):
+            if len(list(session.liveliness().get(pattern, timeout=1.0))) >= count:
                 return
             time.sleep(0.1)
-    raise RuntimeError(f"nothing alive on {pattern}")
+    raise RuntimeError(f"fewer than {count} alive on {pattern}")
 
 
 def source(endpoint: str, streams: int, chunks: int, pace: float = 0.0, toggle: int = 0, learn: int = 30,
-           chunk: int = CHUNK) -> subprocess.Popen:
+           chunk: int = CHUNK, prime: float = 0.0) -> subprocess.Popen:
     return py("--role", "source", "--connect", endpoint, "--streams", str(streams), "--chunks", str(chunks),
-              "--chunk", str(chunk),
+              "--chunk", str(chunk), "--prime", str(prime),
               "--pace", str(pace), "--toggle", str(toggle), "--learn-windows", str(learn), "--settle", "1.0")
+
+
+# A group's members share the gearboxes out after the first chunk of each (handover_wait, 2 s by
+# default): the sources of a group's runs pause this long after it.
+GROUP_PRIME_S = 3.0
 
 
 def trial_raw(streams: int, chunks: int, chunk: int = CHUNK) -> tuple[float, float]:
@@ -298,37 +309,61 @@ def trial_raw(streams: int, chunks: int, chunk: int = CHUNK) -> tuple[float, flo
     return (result["count"] - 1) / result["seconds"], result["count"] / result["cpu_s"]
 
 
-def start_monitor(endpoint: str, state_dir: str, learn: int = 5, tree: Path | None = None) -> NodeProcess:
-    """A `gearmon monitor`; from the checkout ``tree`` instead of this one when given."""
-    args = ("--connect", endpoint, "--learn", str(learn), "--state-dir", state_dir)
+GROUP = "bench"
+
+
+def start_monitors(endpoint: str, state_dir: str, learn: int = 5, tree: Path | None = None,
+                   group: int = 0) -> list[NodeProcess]:
+    """One `gearmon monitor` (``group`` 0), or ``group`` members of the monitor group "bench",
+    each with its own state dir under ``state_dir``; from the checkout ``tree`` instead of this
+    one when given."""
     # The other checkout's packages first: PYTHONPATH, without `python -m`'s working directory.
     env = None if tree is None else {**os.environ, "PYTHONSAFEPATH": "1", "PYTHONPATH": str(tree)}
-    node = NodeProcess("monitor", *args, stderr=subprocess.DEVNULL, env=env)
-    wait_alive(endpoint, "gearmon/node/monitor/*")
-    return node
+    nodes = []
+    for i in range(max(group, 1)):
+        args = ("--connect", endpoint, "--learn", str(learn), "--state-dir", str(Path(state_dir) / str(i)),
+                *(("--group", GROUP) if group else ()))
+        nodes.append(NodeProcess("monitor", *args, stderr=subprocess.DEVNULL, env=env))
+    wait_alive(endpoint, keys.group_member(GROUP) if group else "gearmon/node/monitor/*", count=len(nodes))
+    return nodes
 
 
-def trial_monitor(streams: int, chunks: int, chunk: int = CHUNK, tree: Path | None = None) -> tuple[float, float, dict, dict]:
-    """Windows per second out of one monitor fed as fast as BLOCK allows, chunks per CPU second of
-    the monitor process (idle waits included: it polls), its loss counters, and its CPU per chunk
-    (us) by thread kind after start-up (from when every gearbox is two windows into phase II: the
-    first sight of a gearbox and its phase I design are one-off costs)."""
+def _cpu(nodes: list[NodeProcess]) -> float:
+    return sum(process_cpu(n.proc.pid) for n in nodes)
+
+
+def _thread_cpu(nodes: list[NodeProcess]) -> dict[str, float]:
+    total: dict[str, float] = {}
+    for n in nodes:
+        for k, v in thread_cpu(n.proc.pid).items():
+            total[k] = total.get(k, 0.0) + v
+    return total
+
+
+def trial_monitor(streams: int, chunks: int, chunk: int = CHUNK, tree: Path | None = None,
+                  group: int = 0) -> tuple[float, float, dict, dict]:
+    """Windows per second out of one monitor (or a group of ``group``) fed as fast as BLOCK allows,
+    chunks per CPU second of the monitor processes (idle waits included: they poll), the loss
+    counters, and the CPU per chunk (us, all members together) by thread kind after start-up (from
+    when every gearbox is two windows into phase II: the first sight of a gearbox and its phase I
+    design are one-off costs)."""
     windows_per_stream = chunks * chunk // WINDOW
     learn = 5
     with Router() as router, tempfile.TemporaryDirectory() as state:
         tally = Tally(router.endpoint)
-        monitor = start_monitor(router.endpoint, state, learn=learn, tree=tree)
-        cpu0 = process_cpu(monitor.proc.pid)
-        src = source(router.endpoint, streams, chunks, chunk=chunk)
+        monitors = start_monitors(router.endpoint, state, learn=learn, tree=tree, group=group)
+        cpu0 = _cpu(monitors)
+        src = source(router.endpoint, streams, chunks, chunk=chunk, prime=GROUP_PRIME_S if group else 0.0)
         started, deadline = None, time.monotonic() + 600
         while started is None and time.monotonic() < deadline:
             if tally.features >= streams * (learn + 2):
-                started = (tally.features, thread_cpu(monitor.proc.pid))
+                started = (tally.features, _thread_cpu(monitors))
             time.sleep(0.01)
         src.communicate(timeout=600)
         ok = tally.wait_features(streams * windows_per_stream, 600)
-        cpu, threads1 = process_cpu(monitor.proc.pid) - cpu0, thread_cpu(monitor.proc.pid)
-        monitor.stop()
+        cpu, threads1 = _cpu(monitors) - cpu0, _thread_cpu(monitors)
+        for monitor in monitors:
+            monitor.stop()
         time.sleep(0.3)
         tally.close()
     if not ok:
@@ -364,7 +399,7 @@ def trial_realtime(streams: int, seconds: float, tree: Path | None = None) -> di
     windows_per_stream = chunks * CHUNK // WINDOW
     with Router() as router, tempfile.TemporaryDirectory() as state:
         tally = Tally(router.endpoint)
-        monitor = start_monitor(router.endpoint, state, tree=tree)
+        (monitor,) = start_monitors(router.endpoint, state, tree=tree)
         src = source(router.endpoint, streams, chunks, pace=1.0)
         out, _ = src.communicate(timeout=600)
         published = json.loads(out.strip().splitlines()[-1])
@@ -414,17 +449,21 @@ def trial_raw_latency(streams: int, seconds: float) -> list[float]:
     return [t - published[str(w)] for w, t in arrivals if str(w) in published]
 
 
-def trial_latency(streams: int, seconds: float, toggle: int = 3, tree: Path | None = None) -> list[float]:
-    """Alarm latencies (s): alarm at the subscriber minus publication of the window's last sample."""
+def trial_latency(streams: int, seconds: float, toggle: int = 3, tree: Path | None = None,
+                  group: int = 0) -> list[float]:
+    """Alarm latencies (s): alarm at the subscriber minus publication of the window's last sample
+    (one monitor, or a group of ``group``)."""
     chunks = int(seconds * FS / CHUNK)
     with Router() as router, tempfile.TemporaryDirectory() as state:
         tally = Tally(router.endpoint)
-        monitor = start_monitor(router.endpoint, state, learn=30, tree=tree)
-        src = source(router.endpoint, streams, chunks, pace=1.0, toggle=toggle, learn=30)
+        monitors = start_monitors(router.endpoint, state, learn=30, tree=tree, group=group)
+        src = source(router.endpoint, streams, chunks, pace=1.0, toggle=toggle, learn=30,
+                     prime=GROUP_PRIME_S if group else 0.0)
         out, _ = src.communicate(timeout=600)
         published = json.loads(out.strip().splitlines()[-1])["window_published_at"]
         time.sleep(0.5)
-        monitor.stop()
+        for monitor in monitors:
+            monitor.stop()
         tally.close()
     return [t - published[str(a["window_index"])] for t, a in tally.alarms if str(a["window_index"]) in published]
 
@@ -446,6 +485,7 @@ def main(argv=None) -> int:
                    help=f"samples per chunk in the throughput runs (default {CHUNK} {10 * CHUNK}: 10 and 100 ms)")
     p.add_argument("--pace", type=float, default=0.0, help=argparse.SUPPRESS)
     p.add_argument("--toggle", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--prime", type=float, default=0.0, help=argparse.SUPPRESS)
     p.add_argument("--learn-windows", type=int, default=30, help=argparse.SUPPRESS)
     p.add_argument("--settle", type=float, default=1.0, help=argparse.SUPPRESS)
     p.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)

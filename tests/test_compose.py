@@ -114,21 +114,30 @@ def test_node_volumes_exist_or_are_generated_certificates(name):
 
 @pytest.mark.parametrize("compose", ["base", "scale-out"])
 def test_every_gearbox_is_monitored_exactly_once(compose):
-    """No duplicate subscription patterns: each simulated gearbox is in exactly one monitor's
-    pattern (two would raise every alarm twice), with compose.yaml alone and with the scale-out file."""
+    """Each simulated gearbox is watched by exactly one monitor or one monitor group (two would raise
+    every alarm twice), with compose.yaml alone and with the scale-out file, whose monitors are one
+    group sharing the gearboxes by themselves; a group's members all have the same pattern."""
     from schemas import keys
 
     services = (COMPOSE if compose == "base" else merged(COMPOSE, SCALE_OUT))["services"]
-    patterns = {name: build_parser("monitor")[0].parse_args([_substitute(a) for a in s["command"][1:]]).gearbox
+    monitors = {name: build_parser("monitor")[0].parse_args([_substitute(a) for a in s["command"][1:]])
                 for name, s in services.items() if s.get("command", [None])[0] == "monitor"}
+    watchers: dict[str, set[str]] = {}  # a monitor without a group, or a group: its patterns
+    for name, args in monitors.items():
+        watchers.setdefault(f"group {args.group}" if args.group else name, set()).add(args.gearbox)
+    assert all(len(p) == 1 for p in watchers.values()), watchers
     gearboxes = [build_parser("sim")[0].parse_args(s["command"][1:]).gearbox
                  for s in services.values() if s.get("command", [None])[0] == "sim"]
-    assert len(patterns) == (1 if compose == "base" else 2) and gearboxes
+    if compose == "base":
+        assert len(monitors) == 1 and not any(a.group for a in monitors.values())
+    else:
+        assert len(watchers) == 1 and len(monitors) >= 2 and all(a.group for a in monitors.values()), monitors
+    assert gearboxes
     for gearbox in gearboxes:
         key = zenoh.KeyExpr(keys.accel(gearbox))
-        watching = [n for n, p in patterns.items() if zenoh.KeyExpr(keys.accel(keys.check_gearbox_pattern(p))).intersects(key)]
-        assert len(watching) == 1, (gearbox, watching, patterns)
-    assert len(set(patterns.values())) == len(patterns)
+        watching = [n for n, (p,) in watchers.items()
+                    if zenoh.KeyExpr(keys.accel(keys.check_gearbox_pattern(p))).intersects(key)]
+        assert len(watching) == 1, (gearbox, watching, watchers)
 
 
 def _dockerfile() -> list[str]:

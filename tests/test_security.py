@@ -90,11 +90,12 @@ def client_config(certs: Path, name: str | None, port: int, ca: Path | None = No
 
 @contextlib.contextmanager
 def deployment(certs: Path, *names: str):
-    """A router from deploy/router.json5 and one mTLS client session per node name."""
+    """A router from deploy/router.json5 and one mTLS client session per node name (``monitor#2``:
+    a second session with the monitor's certificate)."""
     port = free_port()
     with contextlib.ExitStack() as stack:
         stack.enter_context(zenoh.open(router_config(certs, port)))
-        yield {name: stack.enter_context(zenoh.open(client_config(certs, name, port))) for name in names}
+        yield {name: stack.enter_context(zenoh.open(client_config(certs, name.split("#")[0], port))) for name in names}
 
 
 def wait_for(predicate, timeout: float = 5.0) -> bool:
@@ -213,6 +214,32 @@ def test_deploy_access_control_lets_the_monitor_serve_state_and_nodes_show_livel
         replies = lambda: [r.ok.payload.to_bytes() for r in view.get("gearmon/*/state", timeout=2.0) if r.ok]  # noqa: E731
         assert wait_for(lambda: replies() != [], 15)
         assert replies() == [b'{"ok": true}']
+        token.undeclare()
+
+
+def test_deploy_access_control_lets_monitors_form_a_group_and_no_one_else(certs):
+    """Members of a monitor group see each other's tokens and replicas; a simulator can neither
+    forge a replica nor join, and the other nodes' 'gearmon/**' never carries a replica."""
+    from schemas import keys
+
+    with deployment(certs, "monitor", "monitor#2", "sim", "view") as nodes:
+        a, b, sim, view = (nodes[n] for n in ("monitor", "monitor#2", "sim", "view"))
+        members = []
+        b.liveliness().declare_subscriber(keys.group_member("g"), lambda s: members.append(str(s.key_expr)),
+                                          history=True)
+        replicas = Received(b, keys.group_replica("g"))
+        everything = Received(view, "gearmon/**")
+        sim.liveliness().declare_token(keys.group_member("g", "sim-1"))
+        token = a.liveliness().declare_token(keys.group_member("g", "monitor-1"))
+        assert wait_for(lambda: keys.group_member("g", "monitor-1") in members, 15)
+        sim.put(keys.group_replica("g", "g1"), b"forged state")
+        # The sim's sentinel after it, on a key it may publish: once it arrives, so would have the forgery.
+        matched(sim, "gearmon/g1/accel").put(b"sim-ok")
+        matched(a, keys.group_replica("g", "g1")).put(b"state")
+        assert wait_for(lambda: replicas.items and everything.items, 15)
+        assert replicas.items == [(keys.group_replica("g", "g1"), b"state")]
+        assert members == [keys.group_member("g", "monitor-1")], "the simulator's token is refused"
+        assert everything.items == [("gearmon/g1/accel", b"sim-ok")], "no replica on gearmon/**"
         token.undeclare()
 
 
