@@ -22,34 +22,6 @@ from services.settings import FileSource
 from services.measurements import BLOCK_SAMPLES, Channel, MeasurementError, MeasurementFile, id_part, open_measurement, stream
 
 
-SAMPLE_RATE_HELP = ("samples per second; required where the file does not carry it (CSV without a time column, "
-                    ".npy), checked against the file's own rate where it does")
-
-
-def add_file_arguments(parser: argparse.ArgumentParser, several: bool = False, sample_rate: bool = True,
-                       optional: bool = False) -> None:
-    """The reading options; ``several``: FILE may be given more than once; ``sample_rate``: add
-    --sample-rate (a command with the geometry flags has it there); ``optional``: FILE may come
-    from the --config file instead."""
-    parser.add_argument("file", type=Path, nargs="+" if several else "?" if optional else None, metavar="FILE",
-                        help="a measurement file: .csv .csv.gz .txt .tsv .wav .npy .npz .mat .mcap")
-    if sample_rate:
-        parser.add_argument("--sample-rate", type=float, default=None, metavar="HZ", help=SAMPLE_RATE_HELP)
-    parser.add_argument("--channel", action="append", default=None, metavar="NAME|INDEX",
-                        help="a channel by name (CSV header, variable) or 0-based index; repeatable, each channel "
-                        "its own stream <gearbox>.<channel> (default: every channel)")
-    parser.add_argument("--tach-channel", default=None, metavar="NAME|INDEX",
-                        help="a pulse-train channel of the file (one pulse per pinion revolution), published as /tach")
-    parser.add_argument("--tach-level", type=float, default=None, metavar="V",
-                        help="threshold of the tach channel's rising edges (default: halfway between its extremes)")
-    parser.add_argument("--start", type=float, default=None, metavar="S", help="seconds into the file to start at (default 0)")
-    parser.add_argument("--end", type=float, default=None, metavar="S", help="seconds into the file to stop at (default: its end)")
-    parser.add_argument("--scale", type=float, default=None, metavar="F",
-                        help="multiply the file's values by F (e.g. volts to m/s^2; default 1)")
-    parser.add_argument("--units", default=None, metavar="UNIT",
-                        help="units of the (scaled) samples, at most 12 ASCII characters (default: the file's, else m/s^2)")
-
-
 def file_source(args: argparse.Namespace, path: Path | None = None) -> FileSource:
     """The FileSource of parsed flags (``path``: one of several FILEs)."""
     fields = {k: getattr(args, k) for k in FileSource.model_fields if k != "file" and getattr(args, k, None) is not None}

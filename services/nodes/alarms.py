@@ -15,9 +15,10 @@ from pydantic import ValidationError
 
 from schemas import keys
 from schemas.messages import Alarm
-from services.settings import AlarmsConfig, add_config_argument, default_help, load
+from services.settings import AlarmsConfig, load
+from services.settings.node import add_alarms_arguments
 from services.logs import CurrentStdout
-from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
+from services.nodes.session import node_id, open_session, stop_event_on_signals
 
 INBOX = 1024  # alarms waiting to be printed; a full channel holds the publisher back (blocking)
 POLL_S = 0.002  # an empty channel is polled this often: the printing latency it adds
@@ -54,12 +55,7 @@ class SkippedPayloads:
 
 
 def configure(parser) -> None:
-    parser.add_argument("--gearbox", default=None, metavar="PATTERN",
-                        help=default_help(AlarmsConfig, "gearbox", "gearbox id or pattern (gb-*, *)"))
-    parser.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S seconds")
-    parser.add_argument("--count", type=int, default=None, metavar="N", help="exit after N alarms")
-    add_session_arguments(parser)
-    add_config_argument(parser)
+    add_alarms_arguments(parser)
 
 
 def main(config: AlarmsConfig, stop: threading.Event | None = None, out=None) -> int:

@@ -29,28 +29,15 @@ import math
 import sys
 import threading
 
-from services.settings import IngestConfig, add_config_argument, default_help, load
+from services.settings import IngestConfig, load
+from services.settings.source import add_ingest_arguments
 from services.measurements import MeasurementError
 from services.nodes.sensor import Pacer
-from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
+from services.nodes.session import node_id, open_session, stop_event_on_signals
 
 
 def configure(parser) -> None:
-    from services.measurements.source import add_file_arguments
-
-    add_file_arguments(parser, optional=True)
-    parser.add_argument("--gearbox", default=None, metavar="ID",
-                        help="gearbox id (default: the file's stem); <ID>.<channel> for each of several channels")
-    parser.add_argument("--speed", default=None, metavar="{1,N,max}",
-                        help="multiple of real time, or 'max' for as fast as possible (default: 1)")
-    parser.add_argument("--chunk", type=int, default=None, metavar="SAMPLES",
-                        help=default_help(IngestConfig, "chunk", "samples per published chunk"))
-    parser.add_argument("--teeth", type=int, default=None, metavar="N",
-                        help="pinion teeth of the rig, recorded in the source record (the monitor takes its own)")
-    parser.add_argument("--shaft-hz", type=float, default=None, metavar="F",
-                        help="nominal pinion speed of the rig in Hz, recorded in the source record")
-    add_session_arguments(parser)
-    add_config_argument(parser)
+    add_ingest_arguments(parser)
 
 
 def main(config: IngestConfig, stop: threading.Event | None = None) -> int:

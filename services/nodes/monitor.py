@@ -46,7 +46,8 @@ from schemas.messages import MonitorState
 from services.settings import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
 from services.monitoring.state_dir import StateDir, check_state_dir
 from services.monitoring.stream import GearboxStream
-from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
+from services.nodes.session import node_id, open_session, stop_event_on_signals
+from services.settings import add_session_arguments
 
 # Samples buffered between zenoh and the loop.
 INBOX = 4096

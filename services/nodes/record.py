@@ -45,7 +45,8 @@ import zenoh
 from schemas import keys
 from schemas.recording import QUERIED_METADATA, QUERY_ERROR_PREFIX, RECORDING_METADATA
 from services.errors import UsageError
-from services.nodes.session import add_session_arguments, node_id, session_or_open, stop_event_on_signals
+from services.nodes.session import node_id, session_or_open, stop_event_on_signals
+from services.settings import add_session_arguments
 from services.recording.errors import RecordingError
 from services.recording.losses import LossWatch
 from services.recording.recorder import PhaseWatch, Recorder, recording_metadata

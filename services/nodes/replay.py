@@ -18,16 +18,16 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from pathlib import Path
 
 import zenoh
 
 from schemas import keys
-from services.settings import ReplayConfig, add_config_argument, load
+from services.settings import ReplayConfig, load
+from services.settings.node import add_replay_arguments
 from schemas.recording import ACCEL_ENCODING, ACCEL_PROTOBUF
 from services.recording.errors import RecordingError, UnreadableRecording
 from services.recording.reader import RecordingReader
-from services.nodes.session import add_session_arguments, node_id, session_or_open, stop_event_on_signals
+from services.nodes.session import node_id, session_or_open, stop_event_on_signals
 from services.settings.zenoh import key_expression
 from services.nodes.sensor import Pacer
 
@@ -111,14 +111,7 @@ def main(config: ReplayConfig, stop: threading.Event | None = None, session=None
 
 
 def configure(parser) -> None:
-    parser.add_argument("file", type=Path, metavar="FILE.mcap", help="the recording to replay")
-    parser.add_argument("--speed", default=None, metavar="{1,N,max}",
-                        help="multiple of the recorded pace, or 'max' for as fast as possible (default: 1)")
-    parser.add_argument("--keys", action="append", default=None, metavar="PATTERN",
-                        help="replay only the channels this key expression includes (repeatable; default: all)")
-    parser.add_argument("--loop", action="store_true", default=None, help="start again at the end, until stopped")
-    add_session_arguments(parser)
-    add_config_argument(parser)
+    add_replay_arguments(parser)
 
 
 def run(args) -> int:

@@ -11,22 +11,13 @@ import json
 import sys
 import threading
 
-from services.settings import RouterConfig, add_config_argument, load
+from services.settings import RouterConfig, load
+from services.settings.node import add_router_arguments
 from services.nodes.session import open_session, stop_event_on_signals
 
 
 def configure(parser) -> None:
-    parser.add_argument(
-        "--listen", action="append", metavar="ENDPOINT", default=None,
-        help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447, or the --zenoh-config file's)",
-    )
-    parser.add_argument(
-        "--connect", action="append", metavar="ENDPOINT", default=None,
-        help="another router to chain to (repeatable)",
-    )
-    parser.add_argument("--zenoh-config", metavar="FILE.json5", default=None,
-                        help="zenoh configuration file passed through (TLS, access control, endpoints)")
-    add_config_argument(parser)
+    add_router_arguments(parser)
 
 
 def main(config: RouterConfig, stop: threading.Event | None = None) -> int:

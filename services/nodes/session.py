@@ -10,25 +10,21 @@ session can keep the interpreter from exiting).
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
-import re
 import signal
 import sys
 import threading
 import time
 import uuid
-from collections.abc import Iterator, Sequence
-from pathlib import Path
+from collections.abc import Iterator
 
 import zenoh
 
 from services.errors import UsageError
 from services import logs
 from services.logs import start_zenoh_log
-from services.settings.fields import DEFAULT_CONNECT
 from services.settings.zenoh import endpoints_of, zenoh_reason
 
 # Queried only as a barrier: nothing answers it, the router replies "no more replies" at once.
@@ -143,24 +139,6 @@ def session_or_open(session: zenoh.Session | None, config: zenoh.Config) -> Iter
 def node_id(role: str) -> str:
     """A unique, readable node id: role plus a short random suffix."""
     return f"{role}-{uuid.uuid4().hex[:8]}"
-
-
-def add_session_arguments(parser: argparse.ArgumentParser) -> None:
-    """The Zenoh flags every node takes. Defaults are None so a --config file can supply them."""
-    group = parser.add_argument_group("zenoh")
-    group.add_argument(
-        "--connect", action="append", metavar="ENDPOINT", default=None,
-        help=f"endpoint of a router to connect to (repeatable; default {DEFAULT_CONNECT})",
-    )
-    group.add_argument(
-        "--listen", action="append", metavar="ENDPOINT", default=None,
-        help="also listen on ENDPOINT (repeatable); the node then runs as a peer that others can reach",
-    )
-    group.add_argument(
-        "--zenoh-config", metavar="FILE.json5", default=None,
-        help="zenoh configuration file passed through to zenoh (TLS, access control, endpoints); "
-        "--connect/--listen override its endpoints",
-    )
 
 
 # A node asked to stop that has not stopped within this many seconds exits at once: a stop that

@@ -26,30 +26,14 @@ import numpy as np
 
 from schemas.messages import Source
 from services import gearmon_version
-from services.settings import Realism, SimConfig, add_config_argument, add_realism_arguments, default_help, load
+from services.settings import Realism, SimConfig, load
+from services.settings.source import add_sim_arguments
 from services.nodes.sensor import Pacer, SensorPublisher
-from services.nodes.session import add_session_arguments, node_id, open_session, stop_event_on_signals
+from services.nodes.session import node_id, open_session, stop_event_on_signals
 
 
 def configure(parser) -> None:
-    parser.add_argument("--gearbox", required=False, default=None, metavar="ID",
-                        help="gearbox id (one key chunk of letters, digits, '_', '.', '-'); required")
-    parser.add_argument("--crack", type=float, default=None,
-                        help=default_help(SimConfig, "crack", "crack level after the onset, as a fraction (0.10 = 10 %%)"))
-    parser.add_argument("--onset", type=float, default=None, metavar="SECONDS",
-                        help=default_help(SimConfig, "onset", "sensor time at which the crack appears"))
-    parser.add_argument("--noise-var", type=float, default=None, metavar="V",
-                        help=default_help(SimConfig, "noise_var", "variance of the added measurement noise"))
-    parser.add_argument("--seed", type=int, default=None, help=default_help(SimConfig, "seed", "noise seed"))
-    parser.add_argument("--speed", default=None, metavar="{1,N,max}",
-                        help="multiple of real time, or 'max' for as fast as possible (default: 1)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help=default_help(SimConfig, "duration", "sensor seconds to publish, then exit"))
-    parser.add_argument("--chunk", type=int, default=None, metavar="SAMPLES",
-                        help=default_help(SimConfig, "chunk", "samples per published chunk"))
-    add_realism_arguments(parser, with_defaults=False)
-    add_session_arguments(parser)
-    add_config_argument(parser)
+    add_sim_arguments(parser)
 
 
 # Samples the model generates per call, as a whole number of chunks: about 0.2 s of signal.

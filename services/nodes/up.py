@@ -25,10 +25,10 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 from schemas import keys
-from services.settings import UpConfig, add_log_level_argument, default_help
+from services.settings import UpConfig
+from services.settings.up import add_up_arguments
 from services.logs import CurrentStdout, unstamped
 
 
@@ -154,41 +154,7 @@ def tcp_host_port(endpoint: str) -> tuple[str, int]:
 
 
 def configure(parser) -> None:
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help=default_help(UpConfig, "duration", "wall seconds to run; 0 = until Ctrl-C"))
-    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
-                        help=default_help(UpConfig, "out", "folder for the state, recording and viewer file"))
-    parser.add_argument("--gearbox", default=None, metavar="ID", help=default_help(UpConfig, "gearbox", "gearbox id"))
-    parser.add_argument("--onset", type=float, default=None, metavar="SECONDS",
-                        help=default_help(UpConfig, "onset", "sensor time at which the crack appears"))
-    parser.add_argument("--crack", type=float, default=None,
-                        help=default_help(UpConfig, "crack", "crack level after the onset"))
-    parser.add_argument("--speed", default=None, metavar="{1,N,max}",
-                        help=default_help(UpConfig, "speed", "multiple of real time"))
-    parser.add_argument("--learn", type=int, default=None, metavar="N",
-                        help=default_help(UpConfig, "learn", "phase I windows"))
-    parser.add_argument("--detector", type=Path, default=None, metavar="FILE.json",
-                        help="detector preset for the monitor (gearmon signature writes one); its learn "
-                        "windows unless --learn (300 for the study's presets: give --onset after 27 s)")
-    parser.add_argument("--listen", default=None, metavar="ENDPOINT",
-                        help=default_help(UpConfig, "listen", "where the embedded router listens"))
-    parser.add_argument("--file", type=Path, default=None, metavar="FILE",
-                        help="publish this measurement file (gearmon ingest) instead of the simulator")
-    parser.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
-                        help="--file: its sample rate, where the file does not carry it")
-    parser.add_argument("--channel", action="append", default=None, metavar="NAME|INDEX",
-                        help="--file: a channel to publish (repeatable; default every channel)")
-    parser.add_argument("--tach-channel", default=None, metavar="NAME|INDEX", help="--file: its tach channel")
-    parser.add_argument("--baseline", type=Path, default=None, metavar="FILE",
-                        help="a saved baseline for the monitor instead of phase I")
-    from schemas.geometry import add_geometry_arguments
-
-    add_geometry_arguments(parser)
-    parser.add_argument("--no-record", dest="record", action="store_false", default=None,
-                        help="do not start the recorder")
-    parser.add_argument("--no-view", dest="view", action="store_false", default=None,
-                        help="do not start the viewer")
-    add_log_level_argument(parser)
+    add_up_arguments(parser)
 
 
 def _available(module: str) -> bool:

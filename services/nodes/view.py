@@ -149,7 +149,7 @@ def _query_state(session, timeout: float):
 def configure(parser: argparse.ArgumentParser) -> None:
     from schemas.geometry import add_geometry_arguments
     from services.settings import STREAM_RATE_HELP, add_config_argument, default_help
-    from services.nodes.session import add_session_arguments
+    from services.settings import add_session_arguments
 
     parser.add_argument(
         "mcap", nargs="?", type=Path, default=None, metavar="FILE.mcap",

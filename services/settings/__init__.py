@@ -5,14 +5,16 @@ A TOML file may hold settings for several nodes: top-level keys apply to every n
 field (e.g. ``connect``), a table named after the node (``[sim]``, ``[monitor]``, ...) to that node
 only. Unknown keys are errors. Every validation error names the field and where its value came from.
 
-CLI flags are declared with ``default=None`` so that "not given" is distinguishable from "given";
-the defaults live in the models, once, and --help shows them from there (:func:`default_help`; a
-setting left None that something else fills says what in its :class:`Fallback`).
+A node's flags are declared beside its model (``add_sim_arguments`` next to SimConfig, ...) with
+``default=None`` so that "not given" is distinguishable from "given"; the defaults live in the
+models, once, and --help shows them from there (:func:`default_help`; a setting left None that
+something else fills says what in its :class:`Fallback`).
 
     services/settings/fields.py    kinds of setting several nodes share (speed, gearbox id and
                                    pattern, detector file, log level), each checked once
+    services/settings/flags.py     --config, --log-level, the Zenoh flags, a flag's help from its model
     services/settings/node.py      NodeConfig (Zenoh, log level), router, alarms, replay
-    services/settings/source.py    the simulator and `gearmon ingest` (a measurement file)
+    services/settings/source.py    the simulator, a measurement file's reading flags, `gearmon ingest`
     services/settings/realism.py   the simulator's realism options and their flags
     services/settings/monitor.py   the monitor (and what analyze shares with it)
     services/settings/up.py        `gearmon up`
@@ -36,14 +38,14 @@ from pydantic import BaseModel, ValidationError
 
 from services.errors import UsageError
 from services.logs import DEFAULT_LEVEL, LEVELS, configure as configure_logs
+from services.settings.flags import add_config_argument, add_log_level_argument, add_session_arguments, default_help, default_text
 from services.settings.fields import (
     DEFAULT_CONNECT, DetectorFile, Fallback, GearboxIdSetting, GearboxPattern, LogLevel, Speed,
-    shown,
 )
 from services.settings.node import AlarmsConfig, NodeConfig, ReplayConfig, RouterConfig
 from services.settings.realism import Realism, add_realism_arguments, realism_from_args
 from services.settings.source import FileSource, IngestConfig, SimConfig
-from services.settings.monitor import STREAM_RATE_HELP, MonitorNodeConfig, read_baseline, resolve_geometry
+from services.settings.monitor import STREAM_RATE_HELP, MonitorNodeConfig, features_help, read_baseline, resolve_geometry
 from services.settings.up import UpConfig
 from services.settings.view import ViewConfig
 
@@ -134,59 +136,11 @@ def load(model: type[Model], args: argparse.Namespace, section: str) -> Model:
     return settings
 
 
-# --------------------------------------------------------------------- flags
-
-
-def add_config_argument(parser: argparse.ArgumentParser) -> None:
-    """--config, and --log-level (services.logs), which every node takes."""
-    parser.add_argument(
-        "--config", metavar="FILE.toml", default=None,
-        help="settings file (top-level keys for every node, a [<command>] table for this one); flags override it",
-    )
-    add_log_level_argument(parser)
-
-
-def add_log_level_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--log-level", choices=LEVELS, default=None,
-        help=f"the least severe lines shown on stderr, every line time-stamped (default: {DEFAULT_LEVEL}); "
-        "debug and trace add Zenoh's own log (RUST_LOG, when set, decides Zenoh's instead)",
-    )
-
-
-def default_text(model: type[BaseModel], field: str) -> str | None:
-    """The default of a setting as --help shows it: the field's Fallback if it has one (what
-    applies when nothing sets it, in words), else the model's default; None when there is neither."""
-    info = model.model_fields[field]
-    fallback = next((m for m in info.metadata if isinstance(m, Fallback)), None)
-    if fallback is not None:
-        return fallback.text()
-    default = info.get_default(call_default_factory=True)
-    return None if default is None else shown(default)
-
-
-def default_help(model: type[BaseModel], field: str, text: str) -> str:
-    """Help text with the setting's default appended, so flags never repeat defaults by hand."""
-    default = default_text(model, field)
-    return text if default is None else f"{text} (default: {default})"
-
-
-def features_help() -> str:
-    """The --features help of every command that charts features: each name it accepts."""
-    from diagnostics.features import FEATURES
-    from diagnostics.monitor import GEAR_INDICATORS, TOOTH_FEATURES
-
-    return (f"features per window (default: {default_text(MonitorNodeConfig, 'features')}): "
-            f"time domain {' '.join(FEATURES)}; "
-            f"tach-synchronous {' '.join(GEAR_INDICATORS)}; per tooth (one feature per tooth, "
-            f"crack_signature needs a detector preset's signature) {' '.join(TOOTH_FEATURES)}")
-
-
 __all__ = [
     "DEFAULT_CONNECT", "DEFAULT_LEVEL", "LEVELS", "SECTIONS", "STREAM_RATE_HELP", "AlarmsConfig", "DetectorFile",
     "Fallback", "FileSource", "GearboxIdSetting", "GearboxPattern", "IngestConfig", "LogLevel", "MonitorNodeConfig",
     "NodeConfig", "Realism", "ReplayConfig", "RouterConfig", "SimConfig", "Speed", "UpConfig", "ViewConfig",
-    "add_config_argument",
+    "add_config_argument", "add_session_arguments",
     "add_log_level_argument", "add_realism_arguments", "default_help", "default_text", "features_help", "load", "read_baseline",
     "read_toml", "realism_from_args", "resolve_geometry", "section_model",
 ]

@@ -13,6 +13,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 from schemas.geometry import Geometry, GeometrySettings, TachSettings, window_samples
 from services.errors import UsageError
 from services.settings.fields import DetectorFile, Fallback, GearboxPattern
+from services.settings.flags import default_text
 from services.settings.node import NodeConfig
 
 STREAM_RATE_HELP = "the stream's sample rate in Hz, refusing any other (default: the rate its chunks carry)"
@@ -172,3 +173,14 @@ def read_baseline(path: Path):
         where = ".".join(str(p) for p in err["loc"])
         raise ValueError(f"baseline file {path} is not a baseline ({where + ': ' if where else ''}"
                          f"{err['msg']}; schemas/json/baseline.schema.json)") from None
+
+
+def features_help() -> str:
+    """The --features help of every command that charts features: each name it accepts."""
+    from diagnostics.features import FEATURES
+    from diagnostics.monitor import GEAR_INDICATORS, TOOTH_FEATURES
+
+    return (f"features per window (default: {default_text(MonitorNodeConfig, 'features')}): "
+            f"time domain {' '.join(FEATURES)}; "
+            f"tach-synchronous {' '.join(GEAR_INDICATORS)}; per tooth (one feature per tooth, "
+            f"crack_signature needs a detector preset's signature) {' '.join(TOOTH_FEATURES)}")

@@ -9,6 +9,7 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from services.settings.fields import DEFAULT_CONNECT, Fallback, GearboxPattern, LogLevel, Speed
+from services.settings.flags import add_config_argument, add_session_arguments, default_help
 
 
 class NodeConfig(BaseModel):
@@ -71,3 +72,40 @@ class ReplayConfig(NodeConfig):
     keys: list[str] = Field(default_factory=list, description="key expressions to replay; empty = all")
     loop: bool = Field(False, description="start again at the end, until stopped")
     linger: float = Field(0.5, ge=0.0, description="seconds to wait after the last message before closing")
+
+
+def add_router_arguments(parser) -> None:
+    """`gearmon router`'s flags."""
+    parser.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", default=None,
+        help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447, or the --zenoh-config file's)",
+    )
+    parser.add_argument(
+        "--connect", action="append", metavar="ENDPOINT", default=None,
+        help="another router to chain to (repeatable)",
+    )
+    parser.add_argument("--zenoh-config", metavar="FILE.json5", default=None,
+                        help="zenoh configuration file passed through (TLS, access control, endpoints)")
+    add_config_argument(parser)
+
+
+def add_alarms_arguments(parser) -> None:
+    """`gearmon alarms`' flags."""
+    parser.add_argument("--gearbox", default=None, metavar="PATTERN",
+                        help=default_help(AlarmsConfig, "gearbox", "gearbox id or pattern (gb-*, *)"))
+    parser.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S seconds")
+    parser.add_argument("--count", type=int, default=None, metavar="N", help="exit after N alarms")
+    add_session_arguments(parser)
+    add_config_argument(parser)
+
+
+def add_replay_arguments(parser) -> None:
+    """`gearmon replay`'s flags."""
+    parser.add_argument("file", type=Path, metavar="FILE.mcap", help="the recording to replay")
+    parser.add_argument("--speed", default=None, metavar="{1,N,max}",
+                        help="multiple of the recorded pace, or 'max' for as fast as possible (default: 1)")
+    parser.add_argument("--keys", action="append", default=None, metavar="PATTERN",
+                        help="replay only the channels this key expression includes (repeatable; default: all)")
+    parser.add_argument("--loop", action="store_true", default=None, help="start again at the end, until stopped")
+    add_session_arguments(parser)
+    add_config_argument(parser)

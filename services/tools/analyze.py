@@ -107,7 +107,7 @@ def summary_lines(analysis: Analysis) -> list[str]:
 
 def configure(parser) -> None:
     from services.settings import MonitorNodeConfig, default_help, features_help
-    from services.measurements.source import add_file_arguments
+    from services.settings.source import add_file_arguments
 
     add_file_arguments(parser, sample_rate=False)
     parser.add_argument("--gearbox", default=None, metavar="ID|PATTERN",

@@ -120,7 +120,7 @@ def report_lines(baselines, contributions) -> list[str]:
 
 def configure(parser) -> None:
     from services.settings import features_help
-    from services.measurements.source import add_file_arguments
+    from services.settings.source import add_file_arguments
 
     add_file_arguments(parser, several=True, sample_rate=False)
     parser.add_argument("--gearbox", default=None, metavar="ID",
