@@ -109,7 +109,7 @@ def test_the_study_imports_no_service():
 SERVICE_LAYERS = [
     ("infrastructure", ("services.errors", "services.logs")),
     ("libraries", ("services.settings", "services.measurements", "services.recording", "services.viewer",
-                   "services.monitoring")),
+                   "services.monitoring", "services.group")),
     ("nodes", ("services.nodes",)),
     ("tools", ("services.tools",)),
     ("cli", ("services.cli",)),
@@ -239,6 +239,8 @@ OFFLINE = [
     "services.logs",
     "services.cli",  # the command line loads only the command it runs
     "services.monitoring.stream",  # the per-gearbox core the monitor node and analyze share
+    "services.group.handover",  # a monitor group's pure parts: ownership, takeover
+    "services.group.rendezvous",
     "services.tools.analysis",
     "services.tools.analyze",
     "services.tools.inspect",
@@ -250,7 +252,7 @@ OFFLINE = [
 @pytest.mark.parametrize("module", OFFLINE)
 def test_offline_paths_load_no_zenoh_rerun_or_simulator(module):
     loaded = loaded_packages(module)
-    assert "pydantic" in loaded or module in ("services.errors", "services.logs", "services.cli")
+    assert module in loaded  # the check sees what the import really loaded
     assert not loaded & {"zenoh", "rerun", "gearmodel"}, sorted(loaded & {"zenoh", "rerun", "gearmodel"})
 
 
