@@ -78,6 +78,10 @@ _COUNTERS = (
 
 def _check_chunk(first_index: Any, samples: Any, tach_indices: Any) -> tuple[str, str] | None:
     """The reason and detail for refusing a chunk, or None when it is good."""
+    if (type(samples) is np.ndarray and type(first_index) is int and tach_indices is None and samples.ndim == 1
+            and samples.dtype.kind == "f" and 0 <= first_index <= INDEX_LIMIT - samples.size
+            and np.isfinite(samples).all()):
+        return None  # the usual chunk (a decoded payload): the checks below, in fewer steps
     if isinstance(first_index, bool) or not isinstance(first_index, (int, np.integer)) or first_index < 0:
         return "index", f"first_index must be a non-negative integer, got {first_index!r}"
     if int(first_index) + _length(samples) > INDEX_LIMIT:
@@ -248,8 +252,9 @@ class ConditionMonitor:
         n = _length(samples)
         if refused is None:
             first = int(first_index)
-            expected = self.next_index
-            kind = "none" if expected is None else discontinuity(expected, first)
+            queued = self._queued
+            expected = queued[-1][0] + len(queued[-1][1]) if queued else self.next_index
+            kind = "none" if expected is None or first == expected else discontinuity(expected, first)
             if kind == "late":
                 self.counters["stale"] += 1
                 refused = "stale", f"stale chunk at index {first}, expected {expected}"
@@ -271,10 +276,12 @@ class ConditionMonitor:
         events: list[Event] = []
         if kind != "none":
             events += self._discontinuity(expected, first, kind)
-        x = np.asarray(samples, dtype=np.float64)
-        if self.unwindowed + n < self.config.window:
-            # Kept until it can complete a window: a copy, unless the conversion made one.
-            self._queued.append((first, x.copy() if x is samples else x, tach))
+        # Converted to float64 once, when windowed (the windower and the derived tach do it).
+        x = samples if type(samples) is np.ndarray else np.asarray(samples, dtype=np.float64)
+        held = 0 if self._tracker is None else self._tracker.held
+        if self._queued_samples + held + self._windower.pending + n < self.config.window:
+            # Kept until it can complete a window: a copy of memory the caller may write again.
+            self._queued.append((first, x.copy() if x.flags.writeable else x, tach))
             self._queued_samples += n
             return events
         self._queued.append((first, x, tach))

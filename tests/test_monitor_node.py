@@ -86,18 +86,18 @@ def test_alarms_go_out_at_once_and_features_at_the_end_of_the_turn(net):
 def test_routes_are_remembered_only_for_watched_gearboxes(net):
     monitor, _ = net
     status = keys.status("g2")
-    assert monitor.route(status) is None and status not in monitor._routes  # g2 not seen yet
+    assert monitor.route(status) is None and not monitor.remembers(status)  # g2 not seen yet
     topic, stream = monitor.route(keys.accel("g2"))
     assert topic == "accel" and stream is monitor.streams["g2"]
     assert monitor.route(keys.accel("g2")) == (topic, stream)
     # Now that g2 exists, its status is routed to its stream.
     assert monitor.route(status) == ("status", stream)
     # Another node's output on a watched key: ignored, and remembered as such.
-    assert monitor.route(keys.feature("g2")) is None and monitor._routes[keys.feature("g2")] is None
+    assert monitor.route(keys.feature("g2")) is None and monitor.remembers(keys.feature("g2"))
     # An invalid gearbox id is counted each time it comes, never remembered.
     bad = f"{keys.ROOT}/bad id/accel"
     assert monitor.route(bad) is None and monitor.route(bad) is None
-    assert monitor.ignored_keys == 2 and bad not in monitor._routes
+    assert monitor.ignored_keys == 2 and not monitor.remembers(bad)
     assert set(monitor.streams) == {"g2"}
 
 

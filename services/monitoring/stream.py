@@ -221,7 +221,10 @@ class GearboxStream:
             self.reject("sample_rate", f"sample rate changed from {self.sample_rate:g} to {chunk.sample_rate:g} Hz")
             return
         first = chunk.first_index
-        self._handle(self.monitor.push(first, chunk.samples, self._pulses_of(first, first + n)), first)
+        pulses = self._pulses_of(first, first + n) if self._pulses or self._counts["tach"] else None
+        events = self.monitor.push(first, chunk.samples, pulses)
+        if events or self.sensor_fault:
+            self._handle(events, first)
 
     def _pulses_of(self, start: int, end: int) -> np.ndarray | None:
         """The waiting tach pulses of the samples [start, end), taken out of the wait; None when the

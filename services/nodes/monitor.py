@@ -356,6 +356,10 @@ class MonitorNode:
             self._routes[key] = route
         return route
 
+    def remembers(self, key: str) -> bool:
+        """Whether the route of ``key`` is remembered (keys of gearboxes not watched are not)."""
+        return key in self._routes
+
     def take(self, batch: list[tuple[str, bytes]], now: float) -> None:
         """Handle a batch of (key, payload) samples in arrival order, ``now`` the node's monotonic
         clock when it was taken; a gearbox whose window completes is processed at once."""
