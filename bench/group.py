@@ -13,7 +13,9 @@ and 3 members (`--group bench`) in the same run, interleaved run by run so that 
     .venv/bin/python bench/group.py --quick            # 1 run each, shorter
     .venv/bin/python bench/group.py --members 0 1      # the plain monitor and a group of 1 only
 
-Pre-generated noise stands in for the simulator, as in bench/stream.py.
+Pre-generated noise stands in for the simulator, as in bench/stream.py. Every setup's source, the
+plain monitor's too, pauses GROUP_PRIME_S after the first chunk of every gearbox (a group's members
+share the gearboxes out meanwhile), so that all start the same way.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from stream import CHUNK, FS, WINDOW, spread, trial_latency, trial_monitor  # noqa: E402
+from stream import CHUNK, FS, GROUP_PRIME_S, WINDOW, spread, trial_latency, trial_monitor  # noqa: E402
 
 
 def name(members: int) -> str:
@@ -64,7 +66,7 @@ def main(argv=None) -> int:
     for r in range(args.repeats):
         line = f"throughput run {r + 1} ({args.streams} gearboxes x {args.chunks} chunks):"
         for m in args.members:
-            rate, per_cpu, loss, threads = trial_monitor(args.streams, args.chunks, CHUNK, group=m)
+            rate, per_cpu, loss, threads = trial_monitor(args.streams, args.chunks, CHUNK, group=m, prime=GROUP_PRIME_S)
             row = {"streams": rate * WINDOW / FS, "per_cpu_s": per_cpu * CHUNK / FS, "loss": loss,
                    "us_per_chunk": sum(threads.values()), "load": os.getloadavg()[0]}
             results["throughput"][name(m)].append(row)
@@ -74,7 +76,7 @@ def main(argv=None) -> int:
     for r in range(args.latency_repeats):
         line = f"latency run {r + 1} ({args.latency_streams} streams at 1x):"
         for m in args.members:
-            lat = percentiles(trial_latency(args.latency_streams, args.latency_seconds, group=m))
+            lat = percentiles(trial_latency(args.latency_streams, args.latency_seconds, group=m, prime=GROUP_PRIME_S))
             results["latency"][name(m)].append({**lat, "load": os.getloadavg()[0]})
             line += (f" {name(m)} {lat['n']} alarms p50 {lat.get('p50_ms', float('nan')):.1f} ms "
                      f"p99 {lat.get('p99_ms', float('nan')):.1f} ms;")

@@ -296,6 +296,10 @@ def source(endpoint: str, streams: int, chunks: int, pace: float = 0.0, toggle: 
 GROUP_PRIME_S = 3.0
 
 
+def _prime(prime: float | None, group: int) -> float:
+    return (GROUP_PRIME_S if group else 0.0) if prime is None else prime
+
+
 def trial_raw(streams: int, chunks: int, chunk: int = CHUNK) -> tuple[float, float]:
     """Chunks per second through one router to a do-nothing subscriber, and per CPU second of it."""
     with Router() as router:
@@ -341,19 +345,20 @@ def _thread_cpu(nodes: list[NodeProcess]) -> dict[str, float]:
 
 
 def trial_monitor(streams: int, chunks: int, chunk: int = CHUNK, tree: Path | None = None,
-                  group: int = 0) -> tuple[float, float, dict, dict]:
+                  group: int = 0, prime: float | None = None) -> tuple[float, float, dict, dict]:
     """Windows per second out of one monitor (or a group of ``group``) fed as fast as BLOCK allows,
     chunks per CPU second of the monitor processes (idle waits included: they poll), the loss
     counters, and the CPU per chunk (us, all members together) by thread kind after start-up (from
     when every gearbox is two windows into phase II: the first sight of a gearbox and its phase I
-    design are one-off costs)."""
+    design are one-off costs). ``prime``: the source's pause after the first chunk of every gearbox
+    (default: GROUP_PRIME_S for a group, none for one monitor)."""
     windows_per_stream = chunks * chunk // WINDOW
     learn = 5
     with Router() as router, tempfile.TemporaryDirectory() as state:
         tally = Tally(router.endpoint)
         monitors = start_monitors(router.endpoint, state, learn=learn, tree=tree, group=group)
         cpu0 = _cpu(monitors)
-        src = source(router.endpoint, streams, chunks, chunk=chunk, prime=GROUP_PRIME_S if group else 0.0)
+        src = source(router.endpoint, streams, chunks, chunk=chunk, prime=_prime(prime, group))
         started, deadline = None, time.monotonic() + 600
         while started is None and time.monotonic() < deadline:
             if tally.features >= streams * (learn + 2):
@@ -450,15 +455,15 @@ def trial_raw_latency(streams: int, seconds: float) -> list[float]:
 
 
 def trial_latency(streams: int, seconds: float, toggle: int = 3, tree: Path | None = None,
-                  group: int = 0) -> list[float]:
+                  group: int = 0, prime: float | None = None) -> list[float]:
     """Alarm latencies (s): alarm at the subscriber minus publication of the window's last sample
-    (one monitor, or a group of ``group``)."""
+    (one monitor, or a group of ``group``; ``prime`` as in trial_monitor)."""
     chunks = int(seconds * FS / CHUNK)
     with Router() as router, tempfile.TemporaryDirectory() as state:
         tally = Tally(router.endpoint)
         monitors = start_monitors(router.endpoint, state, learn=30, tree=tree, group=group)
         src = source(router.endpoint, streams, chunks, pace=1.0, toggle=toggle, learn=30,
-                     prime=GROUP_PRIME_S if group else 0.0)
+                     prime=_prime(prime, group))
         out, _ = src.communicate(timeout=600)
         published = json.loads(out.strip().splitlines()[-1])["window_published_at"]
         time.sleep(0.5)
