@@ -243,8 +243,11 @@ class MonitorGroup:
             next_index = int(index) if index.isdigit() else None
             final = flag == "final"
         copy.keep_replica(sample.payload.to_bytes(), next_index, final)
-        if role == OWNER:
-            self.take_over(gearbox, now)  # the predecessor's state has come
+        if role == OWNER and final:
+            # The predecessor has let the gearbox go. A periodic replica it sent before it saw this
+            # member is kept but not acted on: it still owns the gearbox until it hands it over
+            # (or until handover_wait ends: then it is gone and that replica is the best there is).
+            self.take_over(gearbox, now)
 
     def _replicate_due(self, now: float) -> None:
         order = self.node._order  # the node's gearboxes in the order first seen (its housekeeping's)
