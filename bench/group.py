@@ -83,11 +83,15 @@ def main(argv=None) -> int:
         print(line, flush=True)
     print("summary (median [min-max] over the runs):")
     for m in args.members:
-        t, lat = results["throughput"][name(m)], results["latency"][name(m)]
-        print(f"  {name(m)}: {spread([x['streams'] for x in t])} streams at zero loss "
-              f"(losses {[x['loss'] for x in t]}), {spread([x['us_per_chunk'] for x in t])} us CPU per chunk "
-              f"(all members); alarm latency p50 {spread([x['p50_ms'] for x in lat if x['n']])} ms, "
-              f"p99 {spread([x['p99_ms'] for x in lat if x['n']])} ms")
+        t, lat = results["throughput"][name(m)], [x for x in results["latency"][name(m)] if x["n"]]
+        line = f"  {name(m)}:"
+        if t:
+            line += (f" {spread([x['streams'] for x in t])} streams at zero loss (losses {[x['loss'] for x in t]}), "
+                     f"{spread([x['us_per_chunk'] for x in t])} us CPU per chunk (all members);")
+        if lat:
+            line += (f" alarm latency p50 {spread([x['p50_ms'] for x in lat])} ms, "
+                     f"p99 {spread([x['p99_ms'] for x in lat])} ms")
+        print(line)
     results["load_average_end"] = os.getloadavg()[0]
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
