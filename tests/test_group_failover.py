@@ -45,9 +45,10 @@ class Fleet:
         self.sent = 0  # chunks of every gearbox published
         self._stop = threading.Event()
         self._session = zenoh.open(client_config(port))
+        # express: each chunk goes out when put, none waits in a batch (the run's last ones included)
         self._pubs = {g: self._session.declare_publisher(
-            keys.accel(g), congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
-            for g in gearboxes}
+            keys.accel(g), congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
+            express=True) for g in gearboxes}
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def chunk(self, g: str, k: int) -> bytes:
