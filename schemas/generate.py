@@ -90,6 +90,26 @@ def one_type_per_field(schema: dict) -> dict:
     return schema
 
 
+def inline_refs(schema: dict) -> dict:
+    """Put each ``$ref`` to the schema's ``$defs`` in place (a nested model, e.g. NodeStatus.group),
+    the field's own keys (its description) kept, and drop ``$defs``: the plotting tools' schema
+    parsers read no references (docs/ecosystem.md)."""
+    defs = schema.pop("$defs", {})
+
+    def resolve(node):
+        if isinstance(node, dict):
+            ref = node.get("$ref")
+            if isinstance(ref, str) and ref.startswith("#/$defs/"):
+                node = {**resolve(defs[ref.removeprefix("#/$defs/")]),
+                        **{k: v for k, v in node.items() if k != "$ref"}}
+            return {k: resolve(v) for k, v in node.items()}
+        if isinstance(node, list):
+            return [resolve(v) for v in node]
+        return node
+
+    return resolve(schema)
+
+
 def schemas() -> dict[str, dict]:
     out = {}
     for name, model in {**MESSAGES, **_extra_models()}.items():
@@ -97,6 +117,7 @@ def schemas() -> dict[str, dict]:
         if name == "feature_sample":
             schema["properties"]["values"]["properties"] = _feature_properties()
         if name in MESSAGES:
+            schema = inline_refs(schema)
             one_type_per_field(schema)
         if name in KEYS:
             schema["x-gearmon-key"] = KEYS[name]
