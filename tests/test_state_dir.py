@@ -65,3 +65,21 @@ def test_close_writes_what_is_queued_and_refuses_more(tmp_path):
     else:
         raise AssertionError("a write after close was accepted")
     assert path.read_text() == "last"
+
+
+def test_settle_says_a_failure_once_then_the_recovery(tmp_path):
+    files = StateDir(tmp_path)
+    missing = tmp_path / "gone" / "g.state.json"
+    for _ in range(3):
+        files.write(missing, "{}")
+        assert files.flush(timeout=30)
+    lines = files.settle()
+    assert files.failures == 3
+    assert len(lines) == 1 and lines[0].startswith(f"state not saved: cannot write {missing}")
+    assert files.error is not None and files.error in lines[0]
+    files.write(tmp_path / "g.state.json", "{}")
+    assert files.flush(timeout=30)
+    assert files.settle() == [f"state saved again ({tmp_path / 'g.state.json'}) after 3 failed writes"]
+    assert files.error is None and files.failures == 3
+    assert files.settle() == []
+    files.close(timeout=30)

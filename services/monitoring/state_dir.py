@@ -70,6 +70,8 @@ class StateDir:
         self._closed = False
         self._lock = threading.Condition()
         self._thread: threading.Thread | None = None
+        self.error: str | None = None  # why the last write failed, until one succeeds
+        self.failures = 0  # writes that failed
 
     def state_path(self, gearbox: str) -> Path:
         return self.path / f"{gearbox}{STATE_SUFFIX}"
@@ -131,6 +133,23 @@ class StateDir:
         with self._lock:
             done, self._outcomes = self._outcomes, []
         return done
+
+    def settle(self) -> list[str]:
+        """Account for the writes done since the last call: ``failures`` counts the failed ones and
+        ``error`` says why the last one failed, until a write succeeds again. Returns the lines to
+        say: a failure once until a write succeeds, then that it succeeded."""
+        lines = []
+        for path, exc in self.outcomes():
+            if exc is not None:
+                self.failures += 1
+                error = f"state not saved: cannot write {path}: {exc.strerror or exc}"
+                if self.error is None:
+                    lines.append(f"{error} (monitoring goes on; said once until a save succeeds)")
+                    self.error = error
+            elif self.error is not None:
+                lines.append(f"state saved again ({path}) after {self.failures} failed writes")
+                self.error = None
+        return lines
 
     def flush(self, timeout: float | None = None) -> bool:
         """Wait until every queued text is written (or failed); False if ``timeout`` ran out."""

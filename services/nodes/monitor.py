@@ -41,13 +41,12 @@ import zenoh
 from pydantic import ValidationError
 
 from schemas import keys
-from schemas.geometry import add_geometry_arguments, add_tach_arguments
 from schemas.messages import MonitorState
-from services.settings import STREAM_RATE_HELP, MonitorNodeConfig, add_config_argument, default_help, features_help, load
+from services.settings import MonitorNodeConfig, load
 from services.monitoring.state_dir import StateDir, check_state_dir
 from services.monitoring.stream import GearboxStream
 from services.nodes.session import node_id, open_session, stop_event_on_signals
-from services.settings import add_session_arguments
+from services.settings.monitor import add_monitor_arguments
 
 # Samples buffered between zenoh and the loop.
 INBOX = 4096
@@ -63,49 +62,7 @@ MAX_ROUTES = 100_000
 
 
 def configure(parser) -> None:
-    parser.add_argument("--gearbox", default=None, metavar="PATTERN",
-                        help=default_help(MonitorNodeConfig, "gearbox", "gearbox id or pattern (gb-*, *)"))
-    phase = parser.add_mutually_exclusive_group()
-    phase.add_argument("--learn", type=int, default=None, metavar="N",
-                       help=default_help(MonitorNodeConfig, "learn", "phase I: learn the baseline on the first N windows"))
-    phase.add_argument("--baseline", type=Path, default=None, metavar="FILE",
-                       help="a saved baseline (JSON, schemas/json/baseline.schema.json): skip phase I")
-    parser.add_argument("--features", nargs="+", default=None, metavar="NAME",
-                        help=features_help())
-    parser.add_argument("--charts", nargs="+", default=None, metavar="NAME",
-                        help=default_help(MonitorNodeConfig, "charts", "control charts (shewhart, ewma, cusum)"))
-    parser.add_argument("--detector", type=Path, default=None, metavar="FILE.json",
-                        help="a detector preset (gearmon study / gearmon signature write them; "
-                        "schemas/json/detector.schema.json): its features, charts, learn windows and signature; "
-                        "--features/--charts/--learn and the geometry flags override it")
-    add_geometry_arguments(parser, sample_rate=True, sample_rate_help=STREAM_RATE_HELP)
-    add_tach_arguments(parser)
-    parser.add_argument("--state-dir", type=Path, default=None, metavar="DIR",
-                        help=default_help(MonitorNodeConfig, "state_dir", "where baselines and chart states are saved"))
-    parser.add_argument("--stale-after", type=float, default=None, metavar="S",
-                        help=default_help(MonitorNodeConfig, "stale_after",
-                                          "wall seconds without accel from a gearbox already seen before its "
-                                          "sensor fault 'stale' (a dead sensor); cleared when data resumes"))
-    parser.add_argument("--max-gearboxes", type=int, default=None, metavar="N",
-                        help=default_help(MonitorNodeConfig, "max_gearboxes",
-                                          "gearboxes watched at once; the data of more is refused and counted "
-                                          "(gearboxes_refused in every status)"))
-    parser.add_argument("--evict-after", type=float, default=None, metavar="S",
-                        help=default_help(MonitorNodeConfig, "evict_after",
-                                          "wall seconds without accel after which a gearbox is dropped: at once if "
-                                          "it never made a window, else when a new gearbox needs its place"))
-    parser.add_argument("--group", default=None, metavar="NAME",
-                        help="a monitor group: the monitors of one group (same NAME and --gearbox) share the "
-                        "gearboxes among them, each owned by one, and take over those of a member that stops "
-                        "or dies, with its state (docs/streaming.md, 'A monitor group')")
-    parser.add_argument("--replica-period", type=float, default=None, metavar="S",
-                        help=default_help(MonitorNodeConfig, "replica_period",
-                                          "group: wall seconds between the state replicas sent to a gearbox's standby"))
-    parser.add_argument("--handover-wait", type=float, default=None, metavar="S",
-                        help=default_help(MonitorNodeConfig, "handover_wait",
-                                          "group: wall seconds a new owner waits for its predecessor's state"))
-    add_session_arguments(parser)
-    add_config_argument(parser)
+    add_monitor_arguments(parser)
 
 
 # How long a stopping monitor waits for its state files to be written.
@@ -147,7 +104,6 @@ class MonitorNode:
         # valid, data of new gearboxes refused because max_gearboxes are watched, gearboxes
         # dropped after evict_after without data, state or baseline files that could not be written.
         self.node_counters = {"invalid_ids": 0, "gearboxes_refused": 0, "gearboxes_evicted": 0, "save_errors": 0}
-        self.save_error: str | None = None  # why the last save failed, until one succeeds
         self._refusals_said = 0.0  # the node's clock when refusals were last reported on stderr
         self._evictable_at = 0.0  # no stream can be evicted before this time (a lower bound)
         self._order: list[str] = []  # gearboxes in the order first seen, for housekeeping
@@ -491,7 +447,8 @@ class MonitorNode:
                 self.publish_status(stream)
 
     def publish_status(self, stream: GearboxStream) -> None:
-        faults = [] if self.save_error is None else [self.save_error]
+        error = None if self.state_dir is None else self.state_dir.error
+        faults = [] if error is None else [error]
         group = None if self.group is None else self.group.membership(stream)
         status = stream.status(self.node_counters, faults, group)
         self.publisher(keys.status(stream.gearbox), express=True).put(status.model_dump_json())
@@ -518,29 +475,19 @@ class MonitorNode:
         self.state_dir.write(path, text)
 
     def report_saves(self) -> None:
-        """The outcome of the writes done since the last turn. A failure (a full, read-only or
-        vanished state dir) is the node's fault, not the data's: said once on stderr and in every
-        status (node_faults, counter save_errors) until a save succeeds again; monitoring and
-        alarms go on."""
-        if self.state_dir is not None:
-            for path, exc in self.state_dir.outcomes():
-                self._saved(path, exc)
-
-    def _saved(self, path: Path, exc: OSError | None) -> None:
-        if exc is not None:
-            self.node_counters["save_errors"] += 1
-            error = f"state not saved: cannot write {path}: {exc.strerror or exc}"
-            if self.save_error is None:
-                self._say(f"{error} (monitoring goes on; said once until a save succeeds)")
-                self.save_error = error
-                for watched in self.watched.values():
-                    watched.next_status = 0.0  # every gearbox's status says so at once
+        """The outcome of the writes done since the last turn (StateDir.settle). A failure (a full,
+        read-only or vanished state dir) is the node's fault, not the data's: said once on stderr
+        and in every status (node_faults, counter save_errors) until a save succeeds again;
+        monitoring and alarms go on."""
+        if self.state_dir is None:
             return
-        if self.save_error is not None:
-            self._say(f"state saved again ({path}) after {self.node_counters['save_errors']} failed writes")
-            self.save_error = None
+        was = self.state_dir.error
+        for line in self.state_dir.settle():
+            self._say(line)
+        self.node_counters["save_errors"] = self.state_dir.failures
+        if self.state_dir.error != was:
             for watched in self.watched.values():
-                watched.next_status = 0.0
+                watched.next_status = 0.0  # every gearbox's status says so at once
 
     def close_state_dir(self) -> None:
         """At stop: every queued file written (their failures reported), the writer thread gone."""

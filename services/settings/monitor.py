@@ -10,10 +10,10 @@ from typing import Annotated
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from schemas.geometry import Geometry, GeometrySettings, TachSettings, window_samples
+from schemas.geometry import Geometry, GeometrySettings, TachSettings, add_geometry_arguments, add_tach_arguments, window_samples
 from services.errors import UsageError
 from services.settings.fields import DetectorFile, Fallback, GearboxPattern
-from services.settings.flags import default_text
+from services.settings.flags import add_config_argument, add_session_arguments, default_help, default_text
 from services.settings.node import NodeConfig
 
 STREAM_RATE_HELP = "the stream's sample rate in Hz, refusing any other (default: the rate its chunks carry)"
@@ -184,3 +184,50 @@ def features_help() -> str:
             f"time domain {' '.join(FEATURES)}; "
             f"tach-synchronous {' '.join(GEAR_INDICATORS)}; per tooth (one feature per tooth, "
             f"crack_signature needs a detector preset's signature) {' '.join(TOOTH_FEATURES)}")
+
+
+def add_monitor_arguments(parser) -> None:
+    """`gearmon monitor`'s flags."""
+    parser.add_argument("--gearbox", default=None, metavar="PATTERN",
+                        help=default_help(MonitorNodeConfig, "gearbox", "gearbox id or pattern (gb-*, *)"))
+    phase = parser.add_mutually_exclusive_group()
+    phase.add_argument("--learn", type=int, default=None, metavar="N",
+                       help=default_help(MonitorNodeConfig, "learn", "phase I: learn the baseline on the first N windows"))
+    phase.add_argument("--baseline", type=Path, default=None, metavar="FILE",
+                       help="a saved baseline (JSON, schemas/json/baseline.schema.json): skip phase I")
+    parser.add_argument("--features", nargs="+", default=None, metavar="NAME",
+                        help=features_help())
+    parser.add_argument("--charts", nargs="+", default=None, metavar="NAME",
+                        help=default_help(MonitorNodeConfig, "charts", "control charts (shewhart, ewma, cusum)"))
+    parser.add_argument("--detector", type=Path, default=None, metavar="FILE.json",
+                        help="a detector preset (gearmon study / gearmon signature write them; "
+                        "schemas/json/detector.schema.json): its features, charts, learn windows and signature; "
+                        "--features/--charts/--learn and the geometry flags override it")
+    add_geometry_arguments(parser, sample_rate=True, sample_rate_help=STREAM_RATE_HELP)
+    add_tach_arguments(parser)
+    parser.add_argument("--state-dir", type=Path, default=None, metavar="DIR",
+                        help=default_help(MonitorNodeConfig, "state_dir", "where baselines and chart states are saved"))
+    parser.add_argument("--stale-after", type=float, default=None, metavar="S",
+                        help=default_help(MonitorNodeConfig, "stale_after",
+                                          "wall seconds without accel from a gearbox already seen before its "
+                                          "sensor fault 'stale' (a dead sensor); cleared when data resumes"))
+    parser.add_argument("--max-gearboxes", type=int, default=None, metavar="N",
+                        help=default_help(MonitorNodeConfig, "max_gearboxes",
+                                          "gearboxes watched at once; the data of more is refused and counted "
+                                          "(gearboxes_refused in every status)"))
+    parser.add_argument("--evict-after", type=float, default=None, metavar="S",
+                        help=default_help(MonitorNodeConfig, "evict_after",
+                                          "wall seconds without accel after which a gearbox is dropped: at once if "
+                                          "it never made a window, else when a new gearbox needs its place"))
+    parser.add_argument("--group", default=None, metavar="NAME",
+                        help="a monitor group: the monitors of one group (same NAME and --gearbox) share the "
+                        "gearboxes among them, each owned by one, and take over those of a member that stops "
+                        "or dies, with its state (docs/streaming.md, 'A monitor group')")
+    parser.add_argument("--replica-period", type=float, default=None, metavar="S",
+                        help=default_help(MonitorNodeConfig, "replica_period",
+                                          "group: wall seconds between the state replicas sent to a gearbox's standby"))
+    parser.add_argument("--handover-wait", type=float, default=None, metavar="S",
+                        help=default_help(MonitorNodeConfig, "handover_wait",
+                                          "group: wall seconds a new owner waits for its predecessor's state"))
+    add_session_arguments(parser)
+    add_config_argument(parser)
