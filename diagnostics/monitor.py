@@ -31,6 +31,7 @@ NA4's running variance (:mod:`diagnostics.revolutions`), the charts and their al
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any, Literal
 
@@ -125,6 +126,7 @@ class ConditionMonitorState(BaseModel):
     learn_count: int
     learn_tsas: list[list[float]]
     reference: list[float] | None
+    na4_denominators: list[float] = []  # absent before NA4 was learned against the whole phase I
     revolutions: list[list[float]]
     previous: tuple[int, list[float], list[int]] | None
     last_revolution: float | None
@@ -383,7 +385,8 @@ class ConditionMonitor:
     def _design(self, window_index: int) -> BaselineEvent:
         """Phase I is complete: the baseline, and the charts designed from it."""
         baseline, missing = self._phase_one.design(
-            self.config.sigma_estimator, self.config.geometry, self._tooth_values if self._tooth else None)
+            self.config.sigma_estimator, self.config.geometry, self._tooth_values if self._tooth else None,
+            self._na4.mean)
         if baseline is None:  # nothing could be designed: learn again from the next windows
             return BaselineEvent(window_index, None, missing)
         self.baseline = baseline
@@ -420,6 +423,8 @@ class ConditionMonitor:
         for name in wanted:
             if name == "na4":
                 values[name] = na4(signals, self._na4.mean) if self._na4.count else nan
+                if self.baseline is None and math.isfinite(values[name]):
+                    self._phase_one.learn_na4_denominator(self._na4.mean)
             else:
                 values[name] = GEAR_INDICATORS[name](signals)
         if self._tooth:
@@ -485,7 +490,8 @@ class ConditionMonitor:
         monitor._windower = Windower.from_state(state.windower)
         monitor.counters = {**dict.fromkeys(_COUNTERS, 0), **state.counters}
         monitor._phase_one.restore(PhaseOneState.model_construct(
-            learning=state.learning, learn_count=state.learn_count, learn_tsas=state.learn_tsas, reference=state.reference))
+            learning=state.learning, learn_count=state.learn_count, learn_tsas=state.learn_tsas, reference=state.reference,
+            na4_denominators=state.na4_denominators))
         monitor._revolutions.restore(RevolutionsState.model_construct(
             revolutions=state.revolutions, previous=state.previous, last_revolution=state.last_revolution))
         monitor._na4 = ResidualVariance(float(state.residual_variance[0]), int(state.residual_variance[1]))

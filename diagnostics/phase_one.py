@@ -6,6 +6,12 @@ for the per-tooth features, their TSAs. When it is complete it designs the
 phase I are taken leave-one-out: each window against the mean TSA of the others, so that the phase I
 spread matches what a new window shows in phase II instead of shrinking by (n - 1) / n; the
 reference of phase II is the mean TSA of all of them.
+
+NA4's values are emitted with the running mean residual variance up to their window (its
+definition), but learned against the mean of the whole phase I, the denominator phase II starts
+with: the first windows (a first window whose synchronous average holds one revolution has twice
+the residual variance) keep the running denominators above it, which had NA4 learned 0.05-0.2 SD
+low and its CUSUM at ARL0 10 000 alarming 3-9 times as often as designed (docs/study.md).
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ class PhaseOneState(BaseModel):
     learn_count: int = 0
     learn_tsas: list[list[float]] = []
     reference: list[float] | None = None
+    na4_denominators: list[float] = []
 
 
 class PhaseOne:
@@ -47,6 +54,7 @@ class PhaseOne:
         self.count = 0
         self._tsas: list[np.ndarray] = []
         self.reference = reference
+        self._na4_denominators: list[float] = []  # the denominator of each NA4 value learned
 
     def learn(self, values: dict[str, float], count: bool = True) -> None:
         """One window's values (``count``: a window of its own, not values added to one)."""
@@ -55,15 +63,22 @@ class PhaseOne:
             if math.isfinite(value):
                 self.learning[name].append(value)
 
+    def learn_na4_denominator(self, denominator: float) -> None:
+        """The running mean residual variance that a finite NA4 value of this window was divided by."""
+        self._na4_denominators.append(denominator)
+
     def learn_tsa(self, tsa: np.ndarray) -> None:
         """A phase I window's TSA, for the per-tooth features."""
         self._tsas.append(tsa)
 
-    def design(self, estimator: str, geometry: Geometry, tooth_values: ToothValues | None) -> tuple[Baseline | None, dict[str, str]]:
+    def design(self, estimator: str, geometry: Geometry, tooth_values: ToothValues | None,
+               residual_variance: float = float("nan")) -> tuple[Baseline | None, dict[str, str]]:
         """The baseline of what was learned (None when no feature could be designed: phase I
-        starts again) and the features left without one, with the reason."""
+        starts again) and the features left without one, with the reason. ``residual_variance``:
+        the mean residual variance of the whole phase I, NA4's learned values are taken against."""
         if tooth_values is not None:
             self._tooth_learning(tooth_values)
+        self._na4_learning(residual_variance)
         designed, missing = {}, {}
         for name in self._features:
             try:
@@ -75,6 +90,13 @@ class PhaseOne:
             self.count = 0
             return None, missing
         return Baseline(features=designed, geometry=geometry), missing
+
+    def _na4_learning(self, residual_variance: float) -> None:
+        """NA4's learned values, each against ``residual_variance`` instead of its running mean."""
+        learned, denominators = self.learning.get("na4"), self._na4_denominators
+        self._na4_denominators = []
+        if learned and len(learned) == len(denominators) and residual_variance > 0:
+            self.learning["na4"] = [v * (d / residual_variance) ** 2 for v, d in zip(learned, denominators)]
 
     def _tooth_learning(self, tooth_values: ToothValues) -> None:
         """Phase I values of the per-tooth features, each window against the mean TSA of the others."""
@@ -96,6 +118,7 @@ class PhaseOne:
             learn_count=self.count,
             learn_tsas=[t.tolist() for t in self._tsas],
             reference=None if self.reference is None else self.reference.tolist(),
+            na4_denominators=list(self._na4_denominators),
         )
 
     def restore(self, state: PhaseOneState) -> None:
@@ -104,3 +127,4 @@ class PhaseOne:
         self._tsas = [np.asarray(t, dtype=np.float64) for t in state.learn_tsas]
         if state.reference is not None:
             self.reference = np.asarray(state.reference, dtype=np.float64)
+        self._na4_denominators = [float(v) for v in state.na4_denominators]

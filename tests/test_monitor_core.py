@@ -116,6 +116,41 @@ def test_incremental_equals_batch_for_the_synchronous_features():
             assert v["tooth_residual.03"] == pytest.approx(p[3], rel=1e-9, abs=1e-15)
 
 
+def test_na4_is_learned_against_the_whole_phase_one_denominator():
+    """Phase I's NA4 values are emitted with the running denominator (the definition), but the
+    baseline learns each against the mean residual variance of the whole phase I, the one phase II
+    starts with: a first window of louder noise must not bias the learned centre line."""
+    from diagnostics.indicators import GEAR_INDICATORS, residual_variance
+    from diagnostics.synchronous import decompose
+
+    x, pulses = _stream(16, onset=16, change=0.0, seed=4)
+    x[:WINDOW] *= 1.6  # the first window's residual variance 2.6 x the others'
+    config = MonitorConfig(features=["na4"], learn_windows=10)
+    events = ConditionMonitor(config).push(0, x, pulses)
+    signals = [decompose(t, 14) for t in x.reshape(16, 2, REV).mean(axis=1)]
+    variances = np.array([residual_variance(s) for s in signals])
+    running = np.cumsum(variances) / np.arange(1, 17)
+    emitted = [e.values["na4"] for e in _of(events, FeatureEvent)]
+    assert emitted == pytest.approx([GEAR_INDICATORS["na4"](s, v) for s, v in zip(signals, running)], rel=1e-12)
+    learned = [GEAR_INDICATORS["na4"](s, running[9]) for s in signals[:10]]
+    baseline = _of(events, BaselineEvent)[0].baseline.features["na4"]
+    expected = design_baseline(learned, feature="na4").features["na4"]
+    assert (baseline.mu0, baseline.sigma) == pytest.approx((expected.mu0, expected.sigma), rel=1e-12)
+    assert baseline.mu0 > np.mean(emitted[:10])  # the running denominators had learned it low
+
+
+def test_na4_phase_one_survives_a_state_round_trip():
+    x, pulses = _stream(16, onset=16, change=0.0, seed=4)
+    config = MonitorConfig(features=["na4"], learn_windows=10)
+    whole = ConditionMonitor(config)
+    whole.push(0, x, pulses)
+    half = ConditionMonitor(config)
+    half.push(0, x[: 5 * WINDOW], pulses[pulses < 5 * WINDOW])
+    restored = ConditionMonitor.from_state(json.loads(json.dumps(half.state())))
+    restored.push(5 * WINDOW, x[5 * WINDOW:], pulses[pulses >= 5 * WINDOW])
+    assert restored.baseline == whole.baseline
+
+
 def test_golden_detection_indices_on_a_seeded_stream_with_a_known_onset():
     """A 15 % stronger response of one tooth sector from window 50 (seed 2): golden transitions."""
     x, pulses = _stream(80, onset=50, change=0.15, seed=2)
