@@ -129,7 +129,10 @@ def design_spec(chart: str, arl0: float, shift: float):
         return EwmaSpec(lam=best[1], L=_limit("ewma", arl0, lam=best[1]), limits="asymptotic")
     if chart == "cusum":
         k = round(min(max(shift / 2, 0.25), 1.5) * 20) / 20
-        return CusumSpec(k=k, h=_limit("cusum", arl0, k=k))
+        # The ARL0 is the mean run length to a signal from a fresh start: the chart restarts after
+        # each signal (without, a monitor's CUSUM stays near h after a false alarm and raises again
+        # as soon as it has cleared, more often than the ARL0 says).
+        return CusumSpec(k=k, h=_limit("cusum", arl0, k=k), reset=True)
     raise ValueError(f"chart must be shewhart, ewma or cusum, got {chart!r}")
 
 

@@ -126,6 +126,7 @@ def test_the_study_writes_its_detectors_as_presets_the_monitor_loads(quick):
     fm4 = load_detector(out / "detector-fm4-cusum.json")
     assert fm4.monitor_config().features == ["fm4"] and fm4.signature is None
     assert fm4.charts[0].model_dump() == r["beyond"]["detectors"]["fm4/cusum/10000"]["spec"]
+    assert fm4.charts[0].reset  # its ARL0 is a run length from a fresh start: the chart restarts after a signal
     if r["monitor_option"] is not None and r["monitor_option"]["detector"] == "crack_signature/shewhart/10000":
         assert cs.monitor_config().model_dump(mode="json") == r["monitor_option"]["monitor_config"]
         assert cs.measured["monitor_check"]["runs"] == r["monitor_option"]["check"]["runs"]
@@ -157,5 +158,12 @@ def test_robustness_rows_cover_every_detector_scenario_and_crack(quick):
     for c in check.values():
         assert {"design_arl0", "measured_arl0", "windows", "alarms"} <= set(c)
         assert c["windows"] == r["config"]["arl0_runs"] * r["config"]["arl0_windows"]
+        assert len(c["alarms_per_run"]) == r["config"]["arl0_runs"] and sum(c["alarms_per_run"]) == c["alarms"]
+        lo, hi = c["measured_arl0_90"]
+        assert lo is None or c["measured_arl0"] is None or lo <= c["measured_arl0"] <= (hi or float("inf"))
+    for s in r["robustness_design"]["designs"].values():  # every CUSUM's h from the block bootstrap
+        for f in ("std", "fm4", "na4"):
+            d = s["shapes"][f]
+            assert d["block"] >= 1 and d["h"] > 0 and d["bootstrap_monitors"] == r["config"]["bootstrap_monitors"]
     m = r["moonshot"]
     assert m["scenario"] == "realistic" and m["crack"] == 0.01 and isinstance(m["reached"], bool)
