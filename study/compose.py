@@ -337,7 +337,8 @@ def document(r: dict, figs: dict[str, str]) -> Report:
         f"{b['horizon_windows']} windows ({b['horizon_seconds']:.1f} s) from the onset, on the paper's idealised "
         "stream (the scenario `nominal` of the robustness section). EWMA λ and CUSUM k tuned to the 1 % crack's "
         "predicted shift, i.e. to the crack being scored, and limits from the ARL integral equations for normal "
-        "data with known parameters: an optimistic, idealised comparison, kept as a reference. The per-tooth "
+        "data with known parameters: the idealised upper bound of these features and charts on this stream, "
+        "not an honest design, kept as a reference. The per-tooth "
         "projections are banks of 14 charts at ARL0 × 14. The ranking below is on the scored runs themselves, so "
         "it is descriptive; the honest designs and the recommendation are in the robustness section. Goal: "
         "median delay ≤ 5 s at ARL0 ≥ 10 000 windows."
@@ -447,10 +448,13 @@ def robustness_section(doc: Report, r: dict, figs: dict[str, str]) -> None:
     doc.heading("Robustness: realism, honest designs, measured through the monitor")
     doc.paragraph(
         f"Each scenario below is a setting of the simulator (docs/model.md). Every chart is designed for that "
-        f"scenario before any crack is seen, from a healthy design set of {rd['design_windows']} windows (its own "
+        f"scenario before any crack is seen, from a healthy design set of {rd['design_windows']} windows (from "
+        f"{rd.get('design_streams', 1)} streams, each its own start in the machine's cycle, its own phase I and "
         f"noise) and the prior 'detect a shift of {rd['prior_shift_sd']:g} SD': upper CUSUMs (k = 0.5, restarting "
-        "after a signal) with h from the feature's healthy distribution, corrected for the monitor's phase I of "
-        f"{rd['learn_windows']} windows (study/design.py); the crack-signature bank (the model's step signature: an "
+        f"after a signal) with h simulated on {rd.get('bootstrap_monitors', '—')} block-bootstrap monitors of the "
+        "design streams (blocks keep the features' autocorrelation, a generalised Pareto fit their tail; each "
+        f"monitor estimates its mean and SD from its own phase I of {rd['learn_windows']} windows: study/design.py); "
+        "the crack-signature bank (the model's step signature: an "
         "oracle, kept as a reference) with the same correction; the paper's two STD charts as the paper designed "
         f"them. {rd['runs']} runs per scenario, each through its own ConditionMonitor (phase I learned by the "
         f"monitor, then {rd['horizon_windows']} windows healthy, with the 1 % and with the 5 % crack, the same noise)."
@@ -469,15 +473,26 @@ def robustness_section(doc: Report, r: dict, figs: dict[str, str]) -> None:
     doc.figure(figs["robustness"], "Detection delay by scenario (median, 25–75 % range), 1 % and 5 % cracks")
     doc.paragraph(f"**Recommended** (picked on {rd['design_crack_runs']} runs of design cracks, 1 % under `realistic`, "
                   f"never scored): {rd['recommended']}.")
-    doc.table(["detector", "design ARL0", "measured ARL0", "alarms", "windows", "streams", "recommended"],
-              [[d, c["design_arl0"], c["measured_arl0"], c["alarms"], c["windows"], c["runs"], c["recommended"]]
-               for d, c in r["arl0_check"].items()],
+    def interval(c):
+        lo, hi = c.get("measured_arl0_90", [None, None])
+        return f"{_q({'v': lo}, 'v')}–{_q({'v': hi}, 'v')}"
+
+    def spread(c):
+        a = c.get("alarms_per_run") or [0]
+        return f"{min(a)} / {int(np.median(a))} / {max(a)}"
+
+    doc.table(["detector", "design ARL0", "measured ARL0", "90 % interval", "alarms", "per stream min / median / max",
+               "windows", "streams", "recommended"],
+              [[d, c["design_arl0"], c["measured_arl0"], interval(c), c["alarms"], spread(c), c["windows"], c["runs"],
+                c["recommended"]] for d, c in r["arl0_check"].items()],
               caption="ARL0 through the ConditionMonitor on healthy `realistic` streams, each with its own phase I; "
-                      "measured = windows / raised alarms")
+                      "measured = windows / raised alarms; the interval resamples the streams ('—': no alarm)")
     shapes = rd["designs"]["realistic"]["shapes"]
-    doc.table(["feature", "skewness", "excess kurtosis", "design values"],
-              [[f, s["skewness"], s["excess_kurtosis"], s["design_windows"]] for f, s in shapes.items()],
-              caption="Shape of the healthy features under `realistic` (design set)")
+    doc.table(["feature", "skewness", "excess kurtosis", "design values", "lag-1 autocorrelation", "block",
+               "h (bootstrap)", "h (independent windows)"],
+              [[f, s["skewness"], s["excess_kurtosis"], s["design_windows"], s.get("lag1", "—"), s.get("block", "—"),
+                s.get("h", "—"), s.get("h_independent", "—")] for f, s in shapes.items()],
+              caption="The healthy features under `realistic` (design set) and the CUSUMs' h")
     m = r["moonshot"]
     doc.paragraph(
         f"**Moonshot** (1 % crack, median delay ≤ 5 s at a measured ARL0 ≥ 10 000 windows, under `realistic`, "

@@ -38,11 +38,14 @@ class StudyConfig(BaseModel):
     robustness_runs: int = Field(40, ge=2, description="runs per scenario of the robustness study")
     robustness_learn: int = Field(300, ge=30, description="phase I windows of each robustness monitor")
     robustness_horizon: int = Field(110, ge=10, description="windows each robustness run watches from the onset")
-    design_windows: int = Field(3000, ge=100, description="healthy windows of each scenario's design set")
+    design_windows: int = Field(5000, ge=100, description="healthy windows of each scenario's design set")
     design_crack_runs: int = Field(20, ge=2, description="runs of the design cracks the recommendation is picked on")
-    arl0_runs: int = Field(10, ge=1, description="healthy streams of the ARL0 check, each with its own phase I")
-    arl0_windows: int = Field(30000, ge=100, description="windows each ARL0 check stream watches after phase I")
+    arl0_runs: int = Field(30, ge=1, description="healthy streams of the ARL0 check, each with its own phase I (monitors differ by their phase I: many short streams rather than a few long ones)")
+    arl0_windows: int = Field(10000, ge=100, description="windows each ARL0 check stream watches after phase I")
     design_draws: int = Field(100, ge=10, description="phase I draws the limits are corrected over")
+    design_streams: int = Field(5, ge=1, description="healthy streams the design windows come from (own start, own noise)")
+    bootstrap_monitors: int = Field(500, ge=10, description="block-bootstrap monitors each CUSUM's h is designed on")
+    bootstrap_windows: int = Field(6000, ge=100, description="phase II windows of each block-bootstrap monitor")
     progress: bool = True
 
     @classmethod
@@ -50,7 +53,9 @@ class StudyConfig(BaseModel):
         return cls(out=out, seed=seed, runs=runs or 50, quick=True, arl_runs=50, arl_cap=1000,
                    beyond_runs=20, phase1_windows=100, horizon_windows=60, runup_runs=2, robustness_runs=4,
                    robustness_learn=100, robustness_horizon=40, design_windows=400, design_crack_runs=3,
-                   arl0_runs=2, arl0_windows=2000, design_draws=30, **kw)
+                   arl0_runs=2, arl0_windows=2000, design_draws=30,
+                   bootstrap_monitors=100, bootstrap_windows=2000,
+                   design_streams=2, **kw)
 
 
 class Progress:
@@ -108,7 +113,9 @@ def main(config: StudyConfig) -> dict:
         tick = bar.stage("robustness: scenarios x detectors")
         robust = robustness.study(config.seed, config.robustness_runs, config.robustness_learn,
                                   config.robustness_horizon, config.design_windows, config.design_crack_runs,
-                                  config.arl0_runs, config.arl0_windows, config.design_draws, progress=tick)
+                                  config.arl0_runs, config.arl0_windows, config.design_draws, progress=tick,
+                                  bootstrap=(config.bootstrap_monitors, config.bootstrap_windows),
+                                  design_streams=config.design_streams)
     finally:
         bar.close()
     figs = draw_figures(fig_dir, cases, one, many, cmp, ramp)

@@ -52,7 +52,7 @@ ROLE_KEYS = {"robustness": 0, "design_cracks": 1}
 # Where each run starts in the repeating segment: its own stream per (role, scenario, run), the
 # SeedSequence spawn keys (role, 100 + crc32(scenario), run) (scenario names are no case of
 # study.cases, so these never meet its streams).
-OFFSET_ROLES = {"robustness": 9, "design_cracks": 10, "arl0_check": 11}
+OFFSET_ROLES = {"robustness": 9, "design_cracks": 10, "arl0_check": 11, "design": 12}
 
 
 def start_offset(seed: int, role: str, scenario: str, run: int, period: int) -> int:
@@ -177,33 +177,50 @@ DETECTORS = {
 ORACLE = "crack_signature / Shewhart bank (oracle: the model's step signature)"
 
 
-def design(scenario: str, seed: int, learn: int, windows: int, draws: int) -> dict:
-    """Every chart of the scenario, from a healthy design stream (its own noise) and the prior."""
+def design(scenario: str, seed: int, learn: int, windows: int, draws: int,
+           bootstrap: tuple[int, int] = (500, 6000), streams: int = 5) -> dict:
+    """Every chart of the scenario, from healthy design streams and the prior.
+
+    ``windows`` healthy windows in all, from ``streams`` design streams, each with its own phase I,
+    its own start in the machine's cycle and its own noise (the monitors' population: where a
+    stream's windows fall in the speed's cycle changes its features' deterministic part).
+    The CUSUMs' h comes from the block bootstrap of the design stream (``bootstrap``: monitors,
+    phase II windows each; study.design.bootstrap_cusum_h), which keeps the features'
+    autocorrelation; the h that would hold for independent windows is kept beside it."""
     from diagnostics import arl
     from diagnostics.charts import CusumSpec, EwmaSpec, ShewhartSpec
     from diagnostics.monitor import ConditionMonitor, FeatureEvent
     from study import design as honest
 
     config = feature_config(learn)
-    monitor = ConditionMonitor(config)
-    stream = Stream(scenario, 0, np.random.SeedSequence(seed, spawn_key=(40, SCENARIOS.index(scenario))))
-    values: dict[str, list[float]] = {}
-    total = learn + windows
-    while stream.next < total * WINDOW_SIZE:
-        n = min(110 * WINDOW_SIZE, total * WINDOW_SIZE - stream.next)
-        for e in monitor.push(*stream.chunk(n)):
-            if isinstance(e, FeatureEvent) and e.phase == "monitoring":
-                for k, v in e.values.items():
-                    values.setdefault(k, []).append(v)
+    period = segment(scenario, 0.0)[0].size
+    per_stream: list[dict[str, list[float]]] = []
+    for r in range(streams):
+        monitor = ConditionMonitor(config)
+        stream = Stream(scenario, start_offset(seed, "design", scenario, r, period),
+                        np.random.SeedSequence(seed, spawn_key=(40, SCENARIOS.index(scenario), r)))
+        own: dict[str, list[float]] = {}
+        total = learn + -(-windows // streams)
+        while stream.next < total * WINDOW_SIZE:
+            n = min(110 * WINDOW_SIZE, total * WINDOW_SIZE - stream.next)
+            for e in monitor.push(*stream.chunk(n)):
+                if isinstance(e, FeatureEvent) and e.phase == "monitoring":
+                    for name, v in e.values.items():
+                        own.setdefault(name, []).append(v)
+        per_stream.append(own)
+    values = {name: [v for own in per_stream for v in own[name]] for name in per_stream[0]}
     k = PRIOR_SHIFT / 2
     teeth = [n for n in values if n.startswith("crack_signature.")]
     specs, shapes = {}, {}
     for feature in ("std", "fm4", "na4"):
-        s = honest.shape(np.array(values[feature]), learn, draws, seed)
-        shapes[feature] = {"skewness": s.skewness, "excess_kurtosis": s.excess_kurtosis, "design_windows": s.n}
-        h, reached = honest.cusum_h(s, k, ARL0)
-        shapes[feature]["design_arl0"] = reached
-        specs[feature] = CusumSpec(k=k, h=h, reset=True, sided="upper")
+        x = np.array(values[feature])
+        s = honest.shape(x, learn, draws, seed)
+        shapes[feature] = {"skewness": s.skewness, "excess_kurtosis": s.excess_kurtosis, "design_windows": s.n,
+                           "h_independent": honest.cusum_h(s, k, ARL0)[0]}
+        b = honest.bootstrap_cusum_h([own[feature] for own in per_stream], learn, k, ARL0, *bootstrap, seed)
+        shapes[feature].update(design_arl0=b.arl0 if b.arl0 < ARL0 else ARL0, h=b.h, block=b.block, lag1=b.lag1,
+                               bootstrap_monitors=b.monitors, bootstrap_windows=b.windows, bootstrap_alarms=b.alarms)
+        specs[feature] = CusumSpec(k=k, h=b.h, reset=True, sided="upper")
     bank = np.array([values[t] for t in teeth]).T
     s = honest.shape(bank, learn, draws, seed)
     shapes["crack_signature"] = {"skewness": s.skewness, "excess_kurtosis": s.excess_kurtosis, "design_windows": s.n}
@@ -280,6 +297,7 @@ def arl0_check(scenario: str, charts: list, seed: int, runs: int, learn: int, wi
     config = feature_config(learn, charts)
     period = segment(scenario, 0.0)[0].size
     alarms = {d: 0 for d in DETECTORS}
+    per_run: dict[str, list[int]] = {d: [] for d in DETECTORS}
     watched = 0
     run_ids = range(runs) if run_ids is None else run_ids
     for r in run_ids:
@@ -291,12 +309,28 @@ def arl0_check(scenario: str, charts: list, seed: int, runs: int, learn: int, wi
         raised = _watch(monitor, stream, windows, 0.0)
         for d, ws in raised.items():
             alarms[d] += len(ws)
+            per_run[d].append(len(ws))
         watched += windows
         progress(1)
     return {d: {"design_arl0": design_arl0[d], "measured_arl0": (watched / alarms[d]) if alarms[d] else None,
-                "windows": watched, "alarms": alarms[d], "runs": len(run_ids), "learn_windows": learn,
+                "measured_arl0_90": arl0_interval(per_run[d], windows),
+                "windows": watched, "alarms": alarms[d], "alarms_per_run": per_run[d], "runs": len(run_ids),
+                "learn_windows": learn,
                 "scenario": scenario}
             for d in DETECTORS if DETECTORS[d][2]}
+
+
+def arl0_interval(alarms_per_run: list[int], windows: int, resamples: int = 2000) -> list[float | None]:
+    """90 % interval of windows / alarms with the streams resampled (percentile bootstrap, a fixed
+    generator): the monitors differ by their phase I, so alarms cluster in a few streams and a
+    Poisson interval would be too narrow. None for a bound with no alarm in the resample."""
+    a = np.asarray(alarms_per_run, dtype=float)
+    if a.size == 0:
+        return [None, None]
+    rng = np.random.default_rng(0)
+    total = a[rng.integers(0, a.size, (resamples, a.size))].sum(axis=1)
+    lo, hi = np.quantile(total, [0.05, 0.95])
+    return [a.size * windows / hi if hi > 0 else None, a.size * windows / lo if lo > 0 else None]
 
 
 def rows(scenario: str, scored: dict, design_arl0: dict, window_seconds: float, cracks: dict[str, float]) -> list[dict]:
@@ -340,12 +374,13 @@ def recommend(scored: dict, window_seconds: float) -> str:
 
 
 def study(seed: int, runs: int, learn: int, horizon: int, design_windows: int, design_runs: int,
-          check_runs: int, check_windows: int, draws: int, progress: Callable[[int], None] = lambda n: None) -> dict:
+          check_runs: int, check_windows: int, draws: int, progress: Callable[[int], None] = lambda n: None,
+          bootstrap: tuple[int, int] = (500, 6000), design_streams: int = 5) -> dict:
     """The whole robustness study: designs, scores, the recommendation and its ARL0 check."""
     window_seconds = WINDOW_SIZE / FS
     designs, table = {}, []
     for scenario in SCENARIOS:
-        designs[scenario] = design(scenario, seed, learn, design_windows, draws)
+        designs[scenario] = design(scenario, seed, learn, design_windows, draws, bootstrap, design_streams)
         scored = score(scenario, designs[scenario]["charts"], seed, runs, learn, horizon, "robustness", CRACKS,
                        progress)
         table += rows(scenario, scored, designs[scenario]["design_arl0"], window_seconds, CRACKS)
@@ -360,7 +395,8 @@ def study(seed: int, runs: int, learn: int, horizon: int, design_windows: int, d
         c["oracle"] = d == ORACLE
     return {
         "scenarios": SCENARIO_TEXT, "runs": runs, "learn_windows": learn, "horizon_windows": horizon,
-        "design_windows": design_windows, "design_crack_runs": design_runs, "prior_shift_sd": PRIOR_SHIFT,
+        "design_windows": design_windows, "design_streams": design_streams,
+        "bootstrap_monitors": bootstrap[0], "bootstrap_windows": bootstrap[1], "design_crack_runs": design_runs, "prior_shift_sd": PRIOR_SHIFT,
         "designs": {s: {"charts": [c.model_dump() for c in d["charts"]], "shapes": d["shapes"],
                         "normal_theory": d["normal_theory"], "design_arl0": d["design_arl0"]}
                     for s, d in designs.items()},

@@ -84,3 +84,52 @@ def test_an_unreachable_arl0_is_reported_with_the_arl0_reached():
 def test_a_design_set_smaller_than_the_phase_one_is_refused():
     with pytest.raises(ValueError, match="fewer than the phase I"):
         design.shape(np.zeros(20), learn=50)
+
+
+def ar1(rng, monitors: int, length: int, phi: float) -> np.ndarray:
+    """Stationary AR(1) series of unit variance, one per row."""
+    x = np.empty((monitors, length))
+    x[:, 0] = rng.standard_normal(monitors)
+    e = rng.standard_normal((monitors, length)) * np.sqrt(1 - phi * phi)
+    for t in range(1, length):
+        x[:, t] = phi * x[:, t - 1] + e[:, t]
+    return x
+
+
+def test_the_block_length_follows_the_autocorrelation():
+    rng = np.random.default_rng(6)
+    assert design.block_length(rng.standard_normal(3000)) <= 2
+    assert design.block_length(ar1(rng, 1, 3000, 0.5)[0]) >= 4
+    assert design.block_length(ar1(rng, 1, 3000, 0.8)[0]) > design.block_length(ar1(rng, 1, 3000, 0.5)[0])
+
+
+def test_the_bootstrap_of_independent_normal_data_gives_the_phase_one_corrected_limit():
+    rng = np.random.default_rng(7)
+    streams = [rng.standard_normal(600) for _ in range(10)]
+    b = design.bootstrap_cusum_h(streams, 300, 0.5, 2000.0, monitors=1000, windows=4000, seed=8)
+    h, _ = design.cusum_h(design.normal_shape(300, draws=400), 0.5, 2000.0)
+    assert b.alarms == pytest.approx(2000, rel=0.01)
+    assert b.h == pytest.approx(h, abs=0.35)  # 2 000 alarms: the rate to 2 %, h to about 0.2
+
+
+@pytest.mark.slow
+def test_the_bootstrap_design_holds_the_arl0_of_autocorrelated_features():
+    """Monitors on fresh AR(1) series (lag-1 correlation 0.5: the CUSUM adds runs up, the phase I
+    mean is further off) hold the ARL0 the block bootstrap of ten short healthy streams designs;
+    the design for independent windows alarms far more often."""
+    learn, arl0, k, phi = 200, 500.0, 0.5, 0.5
+    rng = np.random.default_rng(9)
+    streams = list(ar1(rng, 10, 600, phi))
+    b = design.bootstrap_cusum_h(streams, learn, k, arl0, monitors=1000, windows=2000, seed=10)
+
+    def measured(h):
+        x = ar1(np.random.default_rng(11), 2000, learn + 1500, phi)
+        p1 = x[:, :learn]
+        y = (x[:, learn:] - p1.mean(axis=1, keepdims=True)) / p1.std(axis=1, ddof=1, keepdims=True)
+        return y.size / design.restarting_cusum_alarms(y, k, h)
+
+    # 2 000 monitors x 1 500 windows: about 6 000 alarms; the design rests on 4 000 and on ten
+    # healthy streams of 600 windows, whose own sampling error dominates.
+    assert measured(b.h) == pytest.approx(arl0, rel=0.25)
+    independent, _ = design.cusum_h(design.shape(np.concatenate(streams), learn, draws=400), k, arl0)
+    assert measured(independent) < 0.5 * arl0
