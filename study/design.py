@@ -197,12 +197,19 @@ class Tail:
 
 def upper_tail(z: np.ndarray) -> Tail:
     """The generalised Pareto distribution of the excesses over the TAIL_QUANTILE (maximum
-    likelihood, location 0; Pickands 1975, Davison and Smith 1990)."""
+    likelihood, location 0; Pickands 1975, Davison and Smith 1990), its shape at least 0.
+
+    A fit at the 95th percentile of light-tailed data gives a negative shape, a tail that ends (at
+    3.6 SD for 5 000 normal values): a design on it would never see the values beyond, which a
+    monitor does meet. The normal lies in the exponential (shape 0) domain, so a negative fit is
+    replaced by the exponential tail of the same mean excess."""
     from scipy.stats import genpareto
 
     u = float(np.quantile(z, TAIL_QUANTILE))
     excess = z[z > u] - u
     xi, _, scale = genpareto.fit(excess, floc=0.0)
+    if xi < 0.0:
+        xi, scale = 0.0, float(np.mean(excess))
     return Tail(threshold=u, shape=float(xi), scale=float(scale))
 
 

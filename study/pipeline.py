@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from study import figures
 from study.cases import simulate_cases
@@ -47,6 +47,13 @@ class StudyConfig(BaseModel):
     bootstrap_monitors: int = Field(500, ge=10, description="block-bootstrap monitors each CUSUM's h is designed on")
     bootstrap_windows: int = Field(6000, ge=100, description="phase II windows of each block-bootstrap monitor")
     progress: bool = True
+
+    @model_validator(mode="after")
+    def _design_streams_long_enough(self):
+        if self.design_windows < 30 * self.design_streams:
+            raise ValueError(f"design_windows ({self.design_windows}) must give each of the {self.design_streams} "
+                             "design streams at least 30 windows")
+        return self
 
     @classmethod
     def quick_sizes(cls, out: Path, seed: int = 0, runs: int | None = None, **kw) -> "StudyConfig":

@@ -90,7 +90,7 @@ def small(out):
     return StudyConfig(out=out, seed=7, runs=2, quick=True, arl_runs=2, arl_cap=60, beyond_runs=2,
                        phase1_windows=30, horizon_windows=10, runup_runs=1, robustness_runs=2, robustness_learn=30,
                        robustness_horizon=10, design_windows=100, design_crack_runs=2, arl0_runs=1, arl0_windows=100,
-                       design_draws=10, progress=False)
+                       design_draws=10, design_streams=2, bootstrap_monitors=20, bootstrap_windows=200, progress=False)
 
 
 def test_same_seed_same_report(tmp_path):
