@@ -164,6 +164,6 @@ def test_robustness_rows_cover_every_detector_scenario_and_crack(quick):
     for s in r["robustness_design"]["designs"].values():  # every CUSUM's h from the block bootstrap
         for f in ("std", "fm4", "na4"):
             d = s["shapes"][f]
-            assert d["block"] >= 1 and d["h"] > 0 and d["bootstrap_monitors"] == r["config"]["bootstrap_monitors"]
+            assert d["block"] >= 1 and d["h"] > 0 and d["bootstrap_monitors"] == r["robustness_design"]["bootstrap_monitors"]
     m = r["moonshot"]
     assert m["scenario"] == "realistic" and m["crack"] == 0.01 and isinstance(m["reached"], bool)
