@@ -109,7 +109,9 @@ def test_the_bootstrap_of_independent_normal_data_gives_the_phase_one_corrected_
     b = design.bootstrap_cusum_h(streams, 300, 0.5, 2000.0, monitors=1000, windows=4000, seed=8)
     h, _ = design.cusum_h(design.normal_shape(300, draws=400), 0.5, 2000.0)
     assert b.alarms == pytest.approx(2000, rel=0.01)
-    assert b.h == pytest.approx(h, abs=0.35)  # 2 000 alarms: the rate to 2 %, h to about 0.2
+    # One fixed design set: 2 000 bootstrap alarms give the rate to 2 % (h to about 0.2); another
+    # design set of the same size moves h by more (docs/study.md, Limits).
+    assert b.h == pytest.approx(h, abs=0.35)
 
 
 @pytest.mark.slow
