@@ -38,7 +38,11 @@ def test_a_stalled_stop_ends_after_the_grace_period(signum):
     assert proc.stdout.readline().strip() == "stopping"
     assert proc.wait(30) == 128 + signum
     assert time.monotonic() - sent >= 0.5
-    assert f"not stopped 0.5 s after signal {signum}: exiting now" in proc.stderr.read()
+    err = proc.stderr.read()
+    assert f"not stopped 0.5 s after signal {signum}: exiting now" in err
+    # Where it stalled, for the report: every thread's stack, the main thread's in the stall.
+    assert "Current thread" in err or "Thread 0x" in err, err
+    assert "in wait" in err, err
 
 
 def test_a_second_signal_ends_a_stalled_stop_at_once():

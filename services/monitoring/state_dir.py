@@ -157,13 +157,14 @@ class StateDir:
             return self._lock.wait_for(lambda: not self._queued and not self._busy, timeout)
 
     def close(self, timeout: float | None = None) -> bool:
-        """Write what is queued, then stop the writer thread; False if ``timeout`` ran out."""
+        """Write what is queued, then stop the writer thread; False if ``timeout`` ran out (the
+        thread, a daemon, is then left to the process's exit: ``timeout`` bounds the whole wait)."""
         done = self.flush(timeout)
         with self._lock:
             self._closed = True
             self._lock.notify_all()
-        if self._thread is not None:
-            self._thread.join(timeout)
+        if done and self._thread is not None:
+            self._thread.join()  # nothing queued and not busy: it returns at once
         return done
 
     def _run(self) -> None:

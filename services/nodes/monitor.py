@@ -65,8 +65,9 @@ def configure(parser) -> None:
     add_monitor_arguments(parser)
 
 
-# How long a stopping monitor waits for its state files to be written.
-STATE_WRITE_WAIT_S = 10.0
+# How long a stopping monitor waits for its state files to be written (well within the node's
+# stop grace, services.nodes.session.STOP_GRACE_S).
+STATE_WRITE_WAIT_S = 5.0
 
 
 @dataclass(eq=False)

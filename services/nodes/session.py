@@ -11,6 +11,7 @@ session can keep the interpreter from exiting).
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import json
 import os
 import signal
@@ -157,11 +158,13 @@ def stop_event_on_signals(grace: float | None = STOP_GRACE_S) -> "threading.Even
     """
     stop = threading.Event()
 
-    def _exit_now(signum: int, why: str) -> None:
+    def _exit_now(signum: int, why: str, stacks: bool = False) -> None:
         try:
             sys.stderr.write(f"{why}: exiting now\n")
             sys.stderr.flush()
-        except (OSError, ValueError):  # a closed or broken stderr must not keep it alive
+            if stacks:  # where a stop stalled: every thread's stack, on the process's own stderr
+                faulthandler.dump_traceback(file=sys.__stderr__, all_threads=True)
+        except (OSError, ValueError, AttributeError):  # a closed or broken stderr must not keep it alive
             pass
         os._exit(128 + signum)
 
@@ -170,7 +173,7 @@ def stop_event_on_signals(grace: float | None = STOP_GRACE_S) -> "threading.Even
             _exit_now(signum, f"signal {signum} again while stopping")
         stop.set()
         if grace is not None:
-            timer = threading.Timer(grace, _exit_now, (signum, f"not stopped {grace:g} s after signal {signum}"))
+            timer = threading.Timer(grace, _exit_now, (signum, f"not stopped {grace:g} s after signal {signum}", True))
             timer.daemon = True
             timer.start()
 
