@@ -26,6 +26,7 @@ from schemas.messages import Alarm
 from services.settings import MonitorNodeConfig
 from services.group import rendezvous
 from services.monitoring.stream import GearboxStream
+from services.nodes.sensor import Pacer
 from test_reliability_harness import Node, client_config, free_port, wait_for
 from test_reliability_harness import stop_leftover_nodes  # noqa: F401 - autouse: no node outlives its test
 
@@ -66,12 +67,12 @@ class Fleet:
         return self
 
     def _run(self) -> None:
-        start = time.monotonic()
+        pacer = Pacer(1.0)  # chunk k is due at k * 10 ms; a stop ends the wait at once
         k = 0
         while not self._stop.is_set():
-            delay = start + k * CHUNK / FS - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+            pacer.wait_until(k * CHUNK / FS, self._stop)
+            if self._stop.is_set():
+                break
             for g, pub in self._pubs.items():
                 pub.put(self.chunk(g, k))
             k += 1
