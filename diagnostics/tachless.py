@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from diagnostics.errors import ParameterError, StateError
+from diagnostics.mesh_harmonic import find_mesh_harmonic, safe_speed_range
 
 _NO_PULSES = np.zeros(0, dtype=np.int64)
 _NO_PULSES.flags.writeable = False
@@ -61,10 +62,6 @@ ATTENUATION_DB = 60.0  # stopband of both low-pass stages
 MAX_AUTO_HARMONIC = 5  # harmonic None chooses among the first this many
 
 
-def safe_speed_range(harmonic: int) -> float:
-    """The widest search of harmonic ``harmonic`` kept clear of its neighbours: 0.25 for the first,
-    0.8 / (2 harmonic + 1) above (a neighbour starts at 1 / (2 harmonic + 1))."""
-    return min(0.25, 0.8 / (2 * harmonic + 1))
 STATE_VERSION = 1
 
 
@@ -292,51 +289,17 @@ class TachlessTracker:
         """Look for the harmonic in the next ``acquire`` samples; lock onto it or give them up."""
         start = self._processed
         x = self._buffer[start - self._buffer_start : start - self._buffer_start + self.acquire]
-        n = x.size
-        nfft = 1 << int(math.ceil(math.log2(4 * n)))
-        power = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(n), nfft)) ** 2
-        bin_hz = self.sample_rate / nfft
-        nominal = self.teeth * self.shaft_hz  # the first mesh harmonic at the nominal speed
-
-        def peak(lo: float, hi: float, floor_band: tuple[float, float] | None = None):
-            """(frequency, peak over the band's median power) of the highest bin in [lo, hi]."""
-            band = np.arange(int(math.ceil(lo / bin_hz)), int(hi / bin_hz) + 1)
-            k = int(band[np.argmax(power[band])])
-            if k in (band[0], band[-1]):
-                return None, 0.0  # the band's edge: no peak inside
-            fb = band if floor_band is None else np.arange(int(floor_band[0] / bin_hz), int(floor_band[1] / bin_hz) + 1)
-            floor = float(np.median(power[fb]))
-            # Between bins: the parabola through the log powers of the three nearest.
-            a, b, c = np.log(power[k - 1 : k + 2] + 1e-300)
-            shift = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) < 0 else 0.0
-            return (k + shift) * bin_hz, (power[k] / floor if floor > 0 else math.inf)
-
-        # The speed: the first candidate harmonic that stands out within its safe search range.
-        speed, snr = None, 0.0
-        for i, h in enumerate(self.harmonics):
-            r = self.speed_range if i == 0 else min(self.speed_range, safe_speed_range(h))
-            f, snr = peak(h * nominal * (1 - r), h * nominal * (1 + r))
-            if f is not None and snr >= self.min_snr:
-                speed, harmonic = f / h, h
-                break
-        if speed is None:
+        found = find_mesh_harmonic(x, self.sample_rate, self.teeth * self.shaft_hz, self.harmonics,
+                                   self.speed_range, self.min_snr, choose=self.harmonic is None)
+        self.last_snr = found.snr
+        if found.harmonic is None:
             self.counters["failed_searches"] += 1
-            self._processed += n
+            self._processed += x.size
             self._free_until = self._processed
-            self.last_snr = float(snr)
             return
-        f = speed * harmonic
-        if self.harmonic is None:  # the strongest harmonic at that speed, by order^2 x SNR
-            best = harmonic * harmonic * snr
-            for h in self.harmonics:
-                near = 0.01 * h * speed + 3 * bin_hz
-                r = safe_speed_range(h)
-                fh, snr_h = peak(h * speed - near, h * speed + near, (h * speed * (1 - r), h * speed * (1 + r)))
-                if fh is not None and snr_h >= self.min_snr and h * h * snr_h > best:
-                    best, harmonic, f, snr = h * h * snr_h, h, fh, snr_h
+        harmonic, f = found.harmonic, found.frequency
         self.order = harmonic * self.teeth
         self.harmonic_followed = harmonic
-        self.last_snr = float(snr)
         self.counters["locks"] += 1
         self._mode = "locked"
         self._grid = start
