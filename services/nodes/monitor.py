@@ -465,10 +465,13 @@ class MonitorNode:
     def save(self, stream: GearboxStream) -> None:
         """Save a gearbox's state, once it has made a window (a gearbox seen for one chunk leaves
         no file behind to slow every restart)."""
+        text = None
         if self.state_dir is not None and stream.monitor.counters["windows"] > 0:
-            self._write(self.state_dir.state_path(stream.gearbox), stream.state().model_dump_json())
+            text = stream.state().model_dump_json()
+            self._write(self.state_dir.state_path(stream.gearbox), text)
         if self.group is not None:
-            self.group.replicate(stream)  # the standby's copy too (at every save: transitions included)
+            # The standby's copy too (at every save: transitions included), from the same text.
+            self.group.replicate(stream, text)
 
     def _write(self, path: Path, text: str) -> None:
         """Queue a state or baseline file for the state dir's writer thread (its outcome is reported

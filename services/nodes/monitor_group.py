@@ -147,10 +147,11 @@ class MonitorGroup:
             return None
         return "hold", partial(copy.keep, topic)
 
-    def replicate(self, stream) -> None:
-        """A gearbox's state was saved (or an alarm transition went out): its replica to the standby."""
+    def replicate(self, stream, state_json: str | None = None) -> None:
+        """A gearbox's state was saved (or an alarm transition went out): its replica to the standby
+        (``state_json``: the state's text when the save already built it)."""
         if self.roles.get(stream.gearbox) == OWNER and len(self.members) > 1:
-            self._publish_replica(stream)
+            self._publish_replica(stream, state_json=state_json)
 
     def membership(self, stream) -> GroupMembership:
         if self._lists is None:
@@ -261,14 +262,14 @@ class MonitorGroup:
                     self.node.process(stream)  # what its last chunks made goes out before its state
                 self.replicate(stream)
 
-    def _publish_replica(self, stream, final: bool = False) -> bytes:
+    def _publish_replica(self, stream, final: bool = False, state_json: str | None = None) -> bytes:
         g = stream.gearbox
         pub = self._publishers.get(g)
         if pub is None:
             pub = self._publishers[g] = self.session.declare_publisher(
                 keys.group_replica(self.name, g), encoding=zenoh.Encoding.APPLICATION_JSON,
                 congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
-        payload = stream.state().model_dump_json().encode()
+        payload = (state_json if state_json is not None else stream.state().model_dump_json()).encode()
         next_index = stream.monitor.next_index
         attachment = f"{'' if next_index is None else next_index} {'final' if final else 'live'}"
         pub.put(payload, attachment=attachment)
